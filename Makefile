@@ -1,0 +1,46 @@
+# coupled_ds_ros developer entry points. Everything runs inside .venv (created by `make setup`).
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.coupled_ds_ros-setup
+
+# Keep DDS on loopback, on our own domain, and logs inside the checkout.
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export ROS_DOMAIN_ID ?= 42
+export ROS_HOME ?= $(abspath .ros)
+export ROS_LOG_DIR ?= $(abspath .ros/log)
+export MPLBACKEND ?= Agg
+export NUMBA_CACHE_DIR ?= $(abspath .cache/numba)
+
+DEMO_OUT ?= out/demo
+BENCH_ARGS ?=
+
+.PHONY: setup demo test lint bench faults clean
+
+setup: $(STAMP)
+
+$(STAMP): requirements.txt setup.py package.xml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip 'setuptools<80' wheel
+	$(PY) -m pip install -q -r requirements.txt
+	$(PY) -m pip install -q --no-build-isolation --no-deps -e .
+	$(PY) scripts/ament_dev_install.py $(VENV)
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m coupled_ds_ros.demo --output $(DEMO_OUT)
+
+test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(PY) -m pytest -q test
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+bench: $(STAMP)
+	$(PY) benchmarks/run.py $(BENCH_ARGS)
+
+clean:
+	rm -rf build install log out .ros .cache .pytest_cache

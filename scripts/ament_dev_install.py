@@ -1,0 +1,50 @@
+#!/usr/bin/env python3
+"""Register an editable (pip -e) checkout in an ament prefix, the way colcon lays out an install.
+
+pip's editable installs skip ``data_files`` and put console scripts in ``bin/``; ROS tools expect
+``share/ament_index/resource_index/packages/<pkg>``, ``share/<pkg>/...`` and ``lib/<pkg>/<exe>``.
+This links those paths in PREFIX to the checkout and to ``PREFIX/bin``, so ``ament_index_python``
+and ``ros2 run`` find the package while the code stays editable.
+
+Usage: ament_dev_install.py PREFIX
+"""
+
+import os
+import sys
+from pathlib import Path
+
+PACKAGE = "coupled_ds_ros"
+EXECUTABLES = ("target_node", "ds_node", "ik_node", "fake_vicon", "ur5e_sim", "grasp_sim", "coupled-ds")
+SHARED = ("package.xml", "config", "launch", "urdf")
+
+
+def _link(target: Path, link: Path) -> None:
+    link.parent.mkdir(parents=True, exist_ok=True)
+    if link.is_symlink() or link.exists():
+        link.unlink()
+    link.symlink_to(target)
+
+
+def main() -> int:
+    if len(sys.argv) != 2:
+        print(__doc__, file=sys.stderr)
+        return 2
+    prefix = Path(sys.argv[1]).resolve()
+    checkout = Path(__file__).resolve().parent.parent
+    marker = prefix / "share/ament_index/resource_index/packages" / PACKAGE
+    marker.parent.mkdir(parents=True, exist_ok=True)
+    marker.write_text("")
+    for name in SHARED:
+        _link(checkout / name, prefix / "share" / PACKAGE / name)
+    for exe in EXECUTABLES:
+        script = prefix / "bin" / exe
+        if not script.exists():
+            print(f"error: {script} is missing; run 'pip install -e .' first", file=sys.stderr)
+            return 1
+        _link(script, prefix / "lib" / PACKAGE / exe)
+    print(f"registered {PACKAGE} in the ament index at {prefix} ({os.path.relpath(checkout)})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
