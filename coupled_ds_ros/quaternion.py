@@ -128,7 +128,7 @@ def from_matrix(R: np.ndarray) -> np.ndarray:
 
     R = np.asarray(R, dtype=float)
     xyzw = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat()
-    return canonical(from_xyzw(xyzw)).reshape(R.shape[:-2] + (4,))
+    return canonical(from_xyzw(xyzw)).reshape((*R.shape[:-2], 4))
 
 
 def integrate(q: np.ndarray, omega_world: np.ndarray, dt: float) -> np.ndarray:

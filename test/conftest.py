@@ -9,7 +9,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randint(10
 os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="coupled_ds_ros_log_"))
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-import pytest  # noqa: E402
+import pytest
 
 
 @pytest.fixture
@@ -22,3 +22,13 @@ def ros_context():
     rclpy.init(context=ctx, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
     yield ctx
     rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture(scope="session")
+def default_ds():
+    """The DS fitted to the shipped default demonstration (fitted once per test session)."""
+    from coupled_ds_ros.coupled_ds import CoupledDS
+    from coupled_ds_ros.demonstration import load_demonstration
+    from coupled_ds_ros.paths import config_file
+
+    return CoupledDS.fit(load_demonstration(config_file("default_demo.csv")))

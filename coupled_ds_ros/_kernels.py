@@ -1,0 +1,293 @@
+"""Compiled single-point kernels for the control tick (SPEC §2.6): the inverse of Φ1, the forward
+passes of Φ1 and Φ2 with Jacobians, and the coupled-DS twist, in one call.
+
+Written as scalar loops over the step table of :class:`~coupled_ds_ros.diffeomorphism.PoseDiffeomorphism`
+so numba compiles them to tight machine code (``cache=True``: compiled once per machine). Without
+numba the same functions run as plain Python (correct, ~100× slower). Conventions as everywhere:
+scalar-first quaternions, world-frame angular velocity, half-angle log.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:
+    import numba
+
+    HAVE_NUMBA = True
+    jit = numba.njit(cache=True, nogil=True)
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    HAVE_NUMBA = False
+
+    def jit(fn):
+        return fn
+
+
+@jit
+def _qmul(a, b, out):
+    aw, ax, ay, az = a[0], a[1], a[2], a[3]
+    bw, bx, by, bz = b[0], b[1], b[2], b[3]
+    out[0] = aw * bw - ax * bx - ay * by - az * bz
+    out[1] = aw * bx + ax * bw + ay * bz - az * by
+    out[2] = aw * by - ax * bz + ay * bw + az * bx
+    out[3] = aw * bz + ax * by - ay * bx + az * bw
+
+
+@jit
+def _qexp_scaled(u, s, out):
+    """exp(s u) (half-angle) into out."""
+    ux, uy, uz = s * u[0], s * u[1], s * u[2]
+    n = math.sqrt(ux * ux + uy * uy + uz * uz)
+    c = math.cos(n)
+    k = math.sin(n) / n if n > 1e-12 else 1.0 - n * n / 6.0
+    out[0] = c
+    out[1] = k * ux
+    out[2] = k * uy
+    out[3] = k * uz
+
+
+@jit
+def _qmat(q, R):
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - w * z)
+    R[0, 2] = 2 * (x * z + w * y)
+    R[1, 0] = 2 * (x * y + w * z)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - w * x)
+    R[2, 0] = 2 * (x * z - w * y)
+    R[2, 1] = 2 * (y * z + w * x)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@jit
+def inverse_position(kind, center, vector, width, y, x_out, tol, max_iter):
+    """h⁻¹(y) into x_out (rotation steps do not move positions); Newton + bisection per step."""
+    x0, x1, x2 = y[0], y[1], y[2]
+    for j in range(len(kind) - 1, -1, -1):
+        if kind[j] != 0:
+            continue
+        w2 = width[j] * width[j]
+        vx, vy, vz = vector[j, 0], vector[j, 1], vector[j, 2]
+        ax, ay, az = x0 - center[j, 0], x1 - center[j, 1], x2 - center[j, 2]
+        aa = ax * ax + ay * ay + az * az
+        av = ax * vx + ay * vy + az * vz
+        vv = vx * vx + vy * vy + vz * vz
+        t = math.exp(-w2 * aa)
+        lo, hi = 0.0, 1.0
+        for _ in range(max_iter):
+            e = math.exp(-w2 * (aa - 2.0 * t * av + t * t * vv))
+            f = t - e
+            if abs(f) <= tol:  # converged: test before any bisection midpoint
+                break
+            if f < 0.0:
+                lo = t
+            else:
+                hi = t
+            t_new = t - f / (1.0 + 2.0 * w2 * e * (t * vv - av))
+            t = t_new if lo < t_new < hi else 0.5 * (lo + hi)
+        x0 -= t * vx
+        x1 -= t * vy
+        x2 -= t * vz
+    x_out[0], x_out[1], x_out[2] = x0, x1, x2
+
+
+@jit
+def forward_jacobians(kind, center, vector, width, x, y, g, J_h, J_w):
+    """h(x) → y, g(x) → g, ∂h/∂x → J_h, J_ω → J_w (all written in place; SPEC §2.3 recursion)."""
+    y[0], y[1], y[2] = x[0], x[1], x[2]
+    g[0], g[1], g[2], g[3] = 1.0, 0.0, 0.0, 0.0
+    for i in range(3):
+        for k in range(3):
+            J_h[i, k] = 1.0 if i == k else 0.0
+            J_w[i, k] = 0.0
+    r = np.empty(4)
+    tmp = np.empty(4)
+    R = np.empty((3, 3))
+    col = np.empty(3)
+    dJ = np.empty(3)
+    for j in range(len(kind)):
+        w2 = width[j] * width[j]
+        dx, dy, dz = y[0] - center[j, 0], y[1] - center[j, 1], y[2] - center[j, 2]
+        weight = math.exp(-w2 * (dx * dx + dy * dy + dz * dz))
+        for k in range(3):
+            dJ[k] = dx * J_h[0, k] + dy * J_h[1, k] + dz * J_h[2, k]
+        if kind[j] == 0:
+            s = 2.0 * w2 * weight
+            for i in range(3):
+                vi = vector[j, i]
+                for k in range(3):
+                    J_h[i, k] -= s * vi * dJ[k]
+                y[i] += weight * vi
+        else:
+            _qexp_scaled(vector[j], weight, r)
+            _qmat(r, R)
+            s = -4.0 * w2 * weight  # 2 u (∇w)ᵀ with ∇w = −2σ² w (y − c)
+            for k in range(3):
+                col[0], col[1], col[2] = J_w[0, k], J_w[1, k], J_w[2, k]
+                for i in range(3):
+                    J_w[i, k] = R[i, 0] * col[0] + R[i, 1] * col[1] + R[i, 2] * col[2] + s * vector[j, i] * dJ[k]
+            _qmul(r, g, tmp)
+            g[0], g[1], g[2], g[3] = tmp[0], tmp[1], tmp[2], tmp[3]
+
+
+@jit
+def ds_twist(
+    x_b, q_b,
+    k1, c1, v1, w1,
+    k2, c2, v2, w2,
+    P, v_lat, r0_l1, beta, max_feedback, hysteresis, e_prev,
+    out, e_out, x,
+):  # fmt: skip
+    """Coupled-DS twist at the pose (x_b, q_b) of space B (SPEC §2.5–2.7) into out = [v (3), ω (3)].
+
+    ``hysteresis`` < 0: canonical log (stateless). ≥ 0: the error quaternion keeps the sign of
+    ``e_prev`` and flips only when its scalar part falls below −hysteresis (no chatter at 180°).
+    The chosen error quaternion is written to ``e_out`` for the next call, the latent position
+    ``Φ1⁻¹(x_b)`` to ``x``.
+    """
+    inverse_position(k1, c1, v1, w1, x_b, x, 1e-14, 60)
+    y = np.empty(3)
+    g1 = np.empty(4)
+    Jh1 = np.empty((3, 3))
+    Jw1 = np.empty((3, 3))
+    forward_jacobians(k1, c1, v1, w1, x, y, g1, Jh1, Jw1)
+    g2 = np.empty(4)
+    Jh2 = np.empty((3, 3))
+    Jw2 = np.empty((3, 3))
+    y2 = np.empty(3)
+    forward_jacobians(k2, c2, v2, w2, x, y2, g2, Jh2, Jw2)
+    # Position DS in A: ẋ = γ1(x) P x, γ1 = v_lat / √(‖Px‖² + (λ1 r0)²).
+    px = np.empty(3)
+    for i in range(3):
+        px[i] = P[i, 0] * x[0] + P[i, 1] * x[1] + P[i, 2] * x[2]
+    gamma1 = v_lat / math.sqrt(px[0] * px[0] + px[1] * px[1] + px[2] * px[2] + r0_l1 * r0_l1)
+    xd = np.empty(3)
+    for i in range(3):
+        xd[i] = gamma1 * px[i]
+    # Orientation in A: q = ḡ1 ⊗ q′, e = q ⊗ ḡ2.
+    g1c = np.array([g1[0], -g1[1], -g1[2], -g1[3]])
+    g2c = np.array([g2[0], -g2[1], -g2[2], -g2[3]])
+    q = np.empty(4)
+    _qmul(g1c, q_b, q)
+    e = np.empty(4)
+    _qmul(q, g2c, e)
+    if hysteresis < 0.0:
+        if e[0] < 0.0:
+            for i in range(4):
+                e[i] = -e[i]
+    else:
+        if e[0] * e_prev[0] + e[1] * e_prev[1] + e[2] * e_prev[2] + e[3] * e_prev[3] < 0.0:
+            for i in range(4):
+                e[i] = -e[i]
+        if e[0] < -hysteresis:
+            for i in range(4):
+                e[i] = -e[i]
+    for i in range(4):
+        e_out[i] = e[i]
+    nv = math.sqrt(e[1] * e[1] + e[2] * e[2] + e[3] * e[3])
+    scale = math.atan2(nv, e[0]) / nv if nv > 1e-12 else 1.0 / e[0]
+    fb = np.empty(3)
+    for i in range(3):
+        fb[i] = beta * scale * e[i + 1]
+    nfb = math.sqrt(fb[0] * fb[0] + fb[1] * fb[1] + fb[2] * fb[2])
+    if nfb > max_feedback:  # γ2 < 1 saturates the feedback speed, never reverses it
+        for i in range(3):
+            fb[i] *= max_feedback / nfb
+    # Feedforward ω_r = Ad(e) J_ω2 ẋ keeps q on g2(x) while x moves (the synchronisation).
+    Re = np.empty((3, 3))
+    _qmat(e, Re)
+    wd = np.empty(3)
+    for i in range(3):
+        wd[i] = Jw2[i, 0] * xd[0] + Jw2[i, 1] * xd[1] + Jw2[i, 2] * xd[2]
+    omega = np.empty(3)
+    for i in range(3):
+        omega[i] = fb[i] + Re[i, 0] * wd[0] + Re[i, 1] * wd[1] + Re[i, 2] * wd[2]
+    # Push forward to B: ẋ′ = J_h1 ẋ, ω′ = J_ω1 ẋ + R(g1) ω.
+    Rg1 = np.empty((3, 3))
+    _qmat(g1, Rg1)
+    for i in range(3):
+        out[i] = Jh1[i, 0] * xd[0] + Jh1[i, 1] * xd[1] + Jh1[i, 2] * xd[2]
+        out[3 + i] = (
+            Jw1[i, 0] * xd[0] + Jw1[i, 1] * xd[1] + Jw1[i, 2] * xd[2]
+            + Rg1[i, 0] * omega[0] + Rg1[i, 1] * omega[1] + Rg1[i, 2] * omega[2]
+        )
+
+
+@jit
+def rollout(
+    x0, q0, dt, n_steps, tol_pos, tol_rot,
+    k1, c1, v1, w1, k2, c2, v2, w2,
+    P, v_lat, r0_l1, beta, max_feedback, hysteresis,
+    max_linear, max_angular,
+    xs, qs, V, n_done,
+):  # fmt: skip
+    """Integrate M starts (x0 (M, 3), q0 (M, 4)) in B with explicit Euler for positions and
+    ``q ← exp(½ ω dt) ⊗ q`` for orientations, writing every state to xs (M, n_steps+1, 3) and
+    qs (M, n_steps+1, 4), and V = ‖Φ1⁻¹(x)‖² to V (M, n_steps+1). One-factor speed limit
+    (max_linear m/s, max_angular rad/s; ≤ 0 = none).
+    A start stops (state held) once within tol_pos (m) and tol_rot (rad, full angle) of the
+    attractor; n_done[m] is the step at which it got there (−1 if never)."""
+    M = x0.shape[0]
+    tw = np.empty(6)
+    e_prev = np.empty(4)
+    e_out = np.empty(4)
+    dq = np.empty(4)
+    tmp = np.empty(4)
+    xb = np.empty(3)
+    qb = np.empty(4)
+    half = np.empty(3)
+    x_lat = np.empty(3)
+    for m in range(M):
+        for i in range(3):
+            xb[i] = x0[m, i]
+        for i in range(4):
+            qb[i] = q0[m, i]
+        e_prev[0], e_prev[1], e_prev[2], e_prev[3] = 1.0, 0.0, 0.0, 0.0
+        first = True
+        n_done[m] = -1
+        for step in range(n_steps + 1):
+            for i in range(3):
+                xs[m, step, i] = xb[i]
+            for i in range(4):
+                qs[m, step, i] = qb[i]
+            if n_done[m] < 0:
+                dist = math.sqrt(xb[0] * xb[0] + xb[1] * xb[1] + xb[2] * xb[2])
+                ang = 2.0 * math.acos(min(1.0, abs(qb[0])))
+                if dist <= tol_pos and ang <= tol_rot:
+                    n_done[m] = step
+            if step == n_steps or n_done[m] >= 0:
+                inverse_position(k1, c1, v1, w1, xb, x_lat, 1e-14, 60)
+                V[m, step] = x_lat[0] * x_lat[0] + x_lat[1] * x_lat[1] + x_lat[2] * x_lat[2]
+                continue
+            # The first tick has no history: take the canonical side, then keep hysteresis.
+            ds_twist(xb, qb, k1, c1, v1, w1, k2, c2, v2, w2, P, v_lat, r0_l1, beta, max_feedback,
+                     -1.0 if first else hysteresis, e_prev, tw, e_out, x_lat)
+            V[m, step] = x_lat[0] * x_lat[0] + x_lat[1] * x_lat[1] + x_lat[2] * x_lat[2]
+            first = False
+            for i in range(4):
+                e_prev[i] = e_out[i]
+            s = 1.0
+            nl = math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
+            na = math.sqrt(tw[3] * tw[3] + tw[4] * tw[4] + tw[5] * tw[5])
+            if max_linear > 0.0 and nl * s > max_linear:
+                s = max_linear / nl
+            if max_angular > 0.0 and na * s > max_angular:
+                s = max_angular / na
+            for i in range(3):
+                xb[i] += dt * s * tw[i]
+                half[i] = 0.5 * dt * s * tw[3 + i]
+            _qexp_scaled(half, 1.0, dq)
+            _qmul(dq, qb, tmp)
+            nq = math.sqrt(tmp[0] * tmp[0] + tmp[1] * tmp[1] + tmp[2] * tmp[2] + tmp[3] * tmp[3])
+            for i in range(4):
+                qb[i] = tmp[i] / nq
+        if n_done[m] >= 0:
+            for step in range(n_done[m] + 1, n_steps + 1):
+                for i in range(3):
+                    xs[m, step, i] = xb[i]
+                for i in range(4):
+                    qs[m, step, i] = qb[i]
+                V[m, step] = V[m, n_done[m]]

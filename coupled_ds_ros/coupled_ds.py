@@ -1,0 +1,291 @@
+"""The coupled position + orientation DS learned from one demonstration (SPEC §2.2, 2.4–2.7).
+
+From a demonstration B (in its grasp frame G) build
+
+- A = ``{s_i x′_1, (q′_1)^{s_i}}`` and D = ``{s_i x′_1, q_I}`` with ``s_i = (N − i)/(N − 1)``;
+- Φ1: A → B (translations + rotations) and Φ2: D → A (rotations only, ``q = g2(x)``);
+- in A: ``ẋ = γ1(x) P x`` and ``ω = γ2 β log(q ⊗ ḡ2(x)) + Ad(e) J_ω2(x) ẋ``;
+
+and evaluate the world-frame twist at any pose of B by ``Φ1⁻¹``, the DS in A, and the push-forward
+``ẋ′ = J_h1 ẋ``, ``ω′ = J_ω1 ẋ + R(g1) ω``. Positions in m, time in s, quaternions scalar-first,
+angular velocities in rad/s in the world (grasp) frame.
+
+Two evaluation paths give the same numbers: :meth:`CoupledDS.twist` (numpy, batched over points)
+and :class:`TwistEvaluator` (compiled, one pose per call: the control tick).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coupled_ds_ros import _kernels
+from coupled_ds_ros import quaternion as quat
+from coupled_ds_ros.demonstration import Demonstration, GraspFrameDemonstration, to_grasp_frame
+from coupled_ds_ros.diffeomorphism import (
+    FitReport,
+    FitSettings,
+    PoseDiffeomorphism,
+    fit_pose_diffeomorphism,
+)
+
+
+@dataclass(frozen=True)
+class DSSettings:
+    """Settings of the DS (defaults follow SPEC §2.5, 2.7).
+
+    Attributes:
+        n_samples: demonstration resampling N (uniform in time).
+        lambda2: transverse gain λ2 of P (λ1 = 1): perturbations are pulled back to the line this
+            many times faster than motion along it.
+        r0_fraction: r0 as a fraction of ‖x′_1‖: below ~r0 from the goal the speed falls linearly.
+        beta: orientation feedback gain β < 0 (the angle decays at rate ½ γ2 |β| per second).
+        max_feedback_angular_speed_rad_s: γ2 saturates the feedback term to this speed (rad/s).
+        hysteresis: δ of the 180° flip rule (SPEC §2.7), on the scalar part of the error quaternion.
+        fit: settings of both diffeomorphism fits.
+    """
+
+    n_samples: int = 200
+    lambda2: float = 4.0
+    r0_fraction: float = 0.03
+    beta: float = -4.0
+    max_feedback_angular_speed_rad_s: float = 1.5
+    hysteresis: float = 0.05
+    fit: FitSettings = field(default_factory=FitSettings)
+
+    def __post_init__(self) -> None:
+        checks = [
+            (10 <= self.n_samples <= 5000, "n_samples must be in [10, 5000]"),
+            (1.0 <= self.lambda2 <= 50.0, "lambda2 must be in [1, 50]"),
+            (0.0 < self.r0_fraction <= 0.5, "r0_fraction must be in (0, 0.5]"),
+            (-50.0 <= self.beta < 0.0, "beta must be negative (and >= -50)"),
+            (self.max_feedback_angular_speed_rad_s > 0.0, "max_feedback_angular_speed_rad_s must be > 0"),
+            (0.0 <= self.hysteresis < 1.0, "hysteresis must be in [0, 1)"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(f"DSSettings: {message}")
+
+
+@dataclass
+class Rollout:
+    """States of M rollouts: ``t`` (T,) s, ``x`` (M, T, 3) m, ``q`` (M, T, 4), the Lyapunov function
+    ``V = ‖Φ1⁻¹(x)‖²`` (M, T) m²; ``converged_step`` (M,) index of the first state within tolerance
+    (−1 if none; the state is held from there)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    q: np.ndarray
+    V: np.ndarray
+    converged_step: np.ndarray
+
+    @property
+    def converged(self) -> np.ndarray:
+        return self.converged_step >= 0
+
+    @property
+    def time_to_converge_s(self) -> np.ndarray:
+        return np.where(self.converged, self.t[np.maximum(self.converged_step, 0)], np.nan)
+
+
+@dataclass
+class CoupledDS:
+    """A fitted coupled DS. Build with :meth:`fit`; save/load with :mod:`coupled_ds_ros.model_io`."""
+
+    phi1: PoseDiffeomorphism
+    phi2: PoseDiffeomorphism
+    P: np.ndarray
+    v_lat: float
+    r0_m: float
+    demo: GraspFrameDemonstration
+    settings: DSSettings
+    fit_reports: dict[str, FitReport] = field(default_factory=dict)
+
+    # ---------------------------------------------------------------------------- building
+
+    @classmethod
+    def fit(cls, demonstration: Demonstration, settings: DSSettings | None = None) -> CoupledDS:
+        """Learn the DS from one demonstration (any frame; its last pose is the grasp)."""
+        s = settings or DSSettings()
+        demo_b = to_grasp_frame(demonstration, s.n_samples)
+        A_x, A_q, D_q = latent_trajectories(demo_b)
+        phi1, rep1 = fit_pose_diffeomorphism(A_x, A_q, demo_b.x, demo_b.q, s.fit, translate=True)
+        phi2, rep2 = fit_pose_diffeomorphism(A_x, D_q, A_x, A_q, s.fit, translate=False)
+        x1 = A_x[0]
+        length = float(np.linalg.norm(x1))
+        u = x1 / length
+        P = -(np.outer(u, u) + s.lambda2 * (np.eye(3) - np.outer(u, u)))
+        v_lat = length / demo_b.duration_s
+        return cls(phi1, phi2, P, v_lat, s.r0_fraction * length, demo_b, s, {"phi1": rep1, "phi2": rep2})
+
+    @property
+    def lambda1(self) -> float:
+        return float(-np.max(np.linalg.eigvalsh(self.P)))
+
+    # ------------------------------------------------------------------------- evaluation
+
+    def twist(self, x_b: np.ndarray, q_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World-frame twist ``(ẋ′ (N, 3) m/s, ω′ (N, 3) rad/s)`` at poses of B (batched numpy).
+
+        Stateless: the error quaternion takes the canonical side (no hysteresis).
+        """
+        x_b = np.asarray(x_b, dtype=float).reshape(-1, 3)
+        q_b = np.asarray(q_b, dtype=float).reshape(-1, 4)
+        x, _ = self.phi1.inverse(x_b)
+        _, g1, J_h1, J_w1 = self.phi1.forward_with_jacobians(x)
+        xd, omega = self.latent_twist(x, quat.mul(quat.conj(g1), q_b))
+        v_b = _matvec(J_h1, xd)
+        w_b = _matvec(J_w1, xd) + _matvec(quat.to_matrix(g1), omega)
+        return v_b, w_b
+
+    def latent_twist(self, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The DS in A (SPEC §2.5): ``ẋ = γ1 P x``, ``ω = γ2 β log(e) + Ad(e) J_ω2 ẋ``, ``e = q ⊗ ḡ2(x)``.
+
+        x (N, 3) m, q (N, 4) → (ẋ (N, 3) m/s, ω (N, 3) rad/s, world frame). Canonical log.
+        """
+        _, g2, _, J_w2 = self.phi2.forward_with_jacobians(x)
+        xd = self.latent_velocity(x)
+        e = quat.canonical(quat.mul(q, quat.conj(g2)))
+        omega = self._feedback(quat.log(e)) + _matvec(quat.to_matrix(e), _matvec(J_w2, xd))
+        return xd, omega
+
+    def latent_velocity(self, x: np.ndarray) -> np.ndarray:
+        """``ẋ = γ1(x) P x`` in A (N, 3) → (N, 3) m/s."""
+        px = np.asarray(x, dtype=float) @ self.P.T
+        gamma1 = self.v_lat / np.sqrt(np.sum(px * px, axis=-1) + (self.lambda1 * self.r0_m) ** 2)
+        return gamma1[..., None] * px
+
+    def _feedback(self, log_e: np.ndarray) -> np.ndarray:
+        fb = self.settings.beta * log_e
+        n = np.linalg.norm(fb, axis=-1, keepdims=True)
+        limit = self.settings.max_feedback_angular_speed_rad_s
+        return np.where(n > limit, fb * (limit / np.maximum(n, 1e-300)), fb)
+
+    def to_latent(self, x_b: np.ndarray, q_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Φ1⁻¹: poses of B → poses of A."""
+        return self.phi1.inverse(np.asarray(x_b, dtype=float).reshape(-1, 3), np.asarray(q_b).reshape(-1, 4))
+
+    def lyapunov(self, x_b: np.ndarray) -> np.ndarray:
+        """``V = ‖Φ1⁻¹(x′)‖²`` (m²), non-increasing along position trajectories."""
+        x, _ = self.phi1.inverse(np.asarray(x_b, dtype=float).reshape(-1, 3))
+        return np.sum(x * x, axis=1)
+
+    def evaluator(self) -> TwistEvaluator:
+        """A compiled single-pose evaluator with the 180° hysteresis (for control loops)."""
+        return TwistEvaluator(self)
+
+    def _kernel_args(self) -> tuple:
+        p1, p2 = self.phi1, self.phi2
+        return (
+            p1.kind, p1.center, p1.vector, p1.width,
+            p2.kind, p2.center, p2.vector, p2.width,
+            np.ascontiguousarray(self.P), float(self.v_lat), float(self.lambda1 * self.r0_m),
+            float(self.settings.beta), float(self.settings.max_feedback_angular_speed_rad_s),
+        )  # fmt: skip
+
+    # ---------------------------------------------------------------------------- rollout
+
+    def rollout(
+        self,
+        x0_b: np.ndarray,
+        q0_b: np.ndarray,
+        duration_s: float,
+        dt_s: float = 0.005,
+        tol_position_m: float = 0.0,
+        tol_orientation_rad: float = 0.0,
+        max_linear_m_s: float = 0.0,
+        max_angular_rad_s: float = 0.0,
+    ) -> Rollout:
+        """Integrate the DS in B from M starts (x0 (M, 3), q0 (M, 4)), exp-integrating orientation.
+
+        With tolerances > 0, a start stops once within both of the attractor (``converged_step``).
+        ``max_linear_m_s`` / ``max_angular_rad_s`` (> 0) scale the whole twist by one factor.
+        """
+        if not (dt_s > 0 and duration_s > 0):
+            raise ValueError(f"dt_s and duration_s must be > 0, got {dt_s}, {duration_s}")
+        x0 = np.ascontiguousarray(np.asarray(x0_b, dtype=float).reshape(-1, 3))
+        q0 = np.ascontiguousarray(quat.normalize(np.asarray(q0_b, dtype=float).reshape(-1, 4)))
+        if len(x0) != len(q0):
+            raise ValueError(f"{len(x0)} start positions but {len(q0)} start orientations")
+        n_steps = int(np.ceil(duration_s / dt_s))
+        xs = np.empty((len(x0), n_steps + 1, 3))
+        qs = np.empty((len(x0), n_steps + 1, 4))
+        V = np.empty((len(x0), n_steps + 1))
+        done = np.empty(len(x0), dtype=np.int64)
+        _kernels.rollout(
+            x0, q0, float(dt_s), n_steps, float(tol_position_m), float(tol_orientation_rad),
+            *self._kernel_args(), float(self.settings.hysteresis),
+            float(max_linear_m_s), float(max_angular_rad_s), xs, qs, V, done,
+        )  # fmt: skip
+        return Rollout(np.arange(n_steps + 1) * dt_s, xs, qs, V, done)
+
+
+class TwistEvaluator:
+    """Single-pose twist evaluation for a control loop (compiled; ~tens of µs at K ≈ 150).
+
+    Keeps the sign of the orientation error between calls, so that at 180° the field picks one
+    side and flips only past the hysteresis (SPEC §2.7). Call :meth:`reset` when the target jumps.
+    """
+
+    def __init__(self, ds: CoupledDS) -> None:
+        self._args = ds._kernel_args()
+        self._hysteresis = float(ds.settings.hysteresis)
+        self._out = np.zeros(6)
+        self._e_prev = np.array([1.0, 0.0, 0.0, 0.0])
+        self._e_out = np.zeros(4)
+        self.latent_position = np.zeros(3)  # Φ1⁻¹ of the last pose evaluated (m)
+        self._x = np.zeros(3)
+        self._q = np.zeros(4)
+        self._fresh = True
+        self(np.array([0.1, 0.0, 0.0]), quat.IDENTITY)  # compile / load the cache now, not on tick 1
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the error-sign history (next call takes the canonical side)."""
+        self._fresh = True
+        self._e_prev[:] = (1.0, 0.0, 0.0, 0.0)
+
+    def __call__(self, x_b: np.ndarray, q_b: np.ndarray) -> np.ndarray:
+        """Twist ``[v (3) m/s, ω (3) rad/s]`` (world/grasp frame) at the pose (x_b m, q_b wxyz) of B.
+
+        Returns a view of an internal buffer: copy it if you keep it across calls.
+        """
+        self._x[:] = x_b
+        self._q[:] = q_b
+        h = -1.0 if self._fresh else self._hysteresis
+        _kernels.ds_twist(self._x, self._q, *self._args, h, self._e_prev, self._out, self._e_out, self.latent_position)
+        self._e_prev[:] = self._e_out
+        self._fresh = False
+        return self._out
+
+
+def latent_trajectories(demo_b: GraspFrameDemonstration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SPEC §2.2: positions of A (and D) (N, 3), orientations of A (N, 4) and of D (N, 4)."""
+    n = len(demo_b.t)
+    s = (n - 1 - np.arange(n)) / (n - 1)
+    x = s[:, None] * demo_b.x[0]
+    q_a = quat.power(quat.canonical(demo_b.q[0]), s)
+    q_d = np.tile(quat.IDENTITY, (n, 1))
+    return x, q_a, q_d
+
+
+def limit_twist(twist: np.ndarray, max_linear: float, max_angular: float) -> tuple[np.ndarray, float]:
+    """Scale the whole 6-D twist ``[v, ω]`` by one factor so ‖v‖ ≤ max_linear and ‖ω‖ ≤ max_angular.
+
+    Scaling the parts separately would break the feedforward cancellation and the synchronisation
+    (SPEC §2.7). Returns the limited twist and the factor (1 when within limits).
+    """
+    twist = np.asarray(twist, dtype=float)
+    nl = float(np.linalg.norm(twist[:3]))
+    na = float(np.linalg.norm(twist[3:]))
+    factor = 1.0
+    if nl > max_linear:
+        factor = max_linear / nl
+    if na * factor > max_angular:
+        factor = max_angular / na
+    return twist * factor, factor
+
+
+def _matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.einsum("nij,nj->ni", M, v)

@@ -1,0 +1,419 @@
+"""The pose diffeomorphism ``Φ(x, q) = (h(x), g(x) ⊗ q)`` of SPEC §2.3 (batched numpy path).
+
+``Φ`` is a composition of K steps, each either
+
+- a **translation** ``y ← y + k v``, ``k = exp(−ρ² ‖y − c‖²)`` (Perrin & Schlehuber-Caissier), a global
+  diffeomorphism while ``ρ ‖v‖ < √(e/2)``; or
+- a **rotation** ``q ← exp(w u) ⊗ q``, ``w = exp(−σ² ‖y − c‖²)`` evaluated at the current position.
+
+Steps are stored in one flat table (``kind``, ``center``, ``vector``, ``width``) so that the compiled
+single-point kernels (:mod:`coupled_ds_ros._kernels`) and this module read the same arrays.
+Positions in m, widths ρ, σ in 1/m, quaternions scalar-first ``[w, x, y, z]``, angular velocities and
+``J_ω`` in the world frame (``2 ġ ⊗ ḡ = J_ω ẋ``).
+
+Everything here is vectorised over N points; the per-tick path lives in ``_kernels``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from coupled_ds_ros import quaternion as quat
+
+TRANSLATION = 0
+ROTATION = 1
+
+#: ρ ‖v‖ must stay below this for a translation step to be a global diffeomorphism.
+RHO_V_BOUND = math.sqrt(math.e / 2.0)
+#: max over y of ‖∇w‖ / σ for a Gaussian weight w = exp(−σ² ‖y − c‖²): √(2/e).
+_GRAD_W_PEAK = math.sqrt(2.0 / math.e)
+
+
+@dataclass(frozen=True)
+class PoseDiffeomorphism:
+    """A fitted ``Φ``: K steps applied in order (step 0 first).
+
+    Attributes:
+        kind: (K,) int, ``TRANSLATION`` or ``ROTATION``.
+        center: (K, 3) centre c_j of the Gaussian weight, m.
+        vector: (K, 3) translation v_j (m) or rotation log u_j = log r_j (half-angle, rad).
+        width: (K,) ρ_j or σ_j, 1/m.
+    """
+
+    kind: np.ndarray
+    center: np.ndarray
+    vector: np.ndarray
+    width: np.ndarray
+
+    def __post_init__(self) -> None:
+        k = len(self.kind)
+        if self.center.shape != (k, 3) or self.vector.shape != (k, 3) or self.width.shape != (k,):
+            raise ValueError(
+                f"inconsistent step table: kind {self.kind.shape}, center {self.center.shape}, "
+                f"vector {self.vector.shape}, width {self.width.shape}"
+            )
+        for name in ("center", "vector", "width"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"non-finite values in the step table ({name})")
+        if np.any((self.kind != TRANSLATION) & (self.kind != ROTATION)):
+            raise ValueError("step kinds must be 0 (translation) or 1 (rotation)")
+        if np.any(self.width < 0):
+            raise ValueError("step widths must be non-negative")
+
+    @classmethod
+    def identity(cls) -> PoseDiffeomorphism:
+        return cls(np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.kind)
+
+    def invertibility_margin(self) -> float:
+        """max_j ρ_j ‖v_j‖ / √(e/2) over translation steps: < 1 means Φ is a global diffeomorphism."""
+        t = self.kind == TRANSLATION
+        if not np.any(t):
+            return 0.0
+        return float(np.max(self.width[t] * np.linalg.norm(self.vector[t], axis=1)) / RHO_V_BOUND)
+
+    def appended(self, kind: int, center: np.ndarray, vector: np.ndarray, width: float) -> PoseDiffeomorphism:
+        return PoseDiffeomorphism(
+            np.append(self.kind, kind).astype(np.int64),
+            np.vstack([self.center, np.reshape(center, (1, 3))]),
+            np.vstack([self.vector, np.reshape(vector, (1, 3))]),
+            np.append(self.width, width),
+        )
+
+    # ------------------------------------------------------------------------------- forward
+
+    def forward(self, x: np.ndarray, q: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(h(x), g(x) ⊗ q)`` for points x (N, 3) and quaternions q (N, 4) (identity when None)."""
+        y = np.array(x, dtype=float, copy=True).reshape(-1, 3)
+        g = np.tile(quat.IDENTITY, (len(y), 1)) if q is None else np.array(q, dtype=float).reshape(-1, 4)
+        for kind, c, v, width in zip(self.kind, self.center, self.vector, self.width, strict=True):
+            d = y - c
+            weight = np.exp(-(width * width) * np.einsum("ni,ni->n", d, d))
+            if kind == TRANSLATION:
+                y = y + weight[:, None] * v
+            else:
+                g = quat.mul(quat.exp(weight[:, None] * v), g)
+        return y, g
+
+    def forward_with_jacobians(
+        self, x: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``h(x)``, ``g(x)``, ``J_h = ∂h/∂x`` (N, 3, 3) and ``J_ω`` (N, 3, 3), ``2 ġ ⊗ ḡ = J_ω ẋ``.
+
+        One sweep (SPEC §2.3): ``J_h ← (I − 2ρ² k v (y − c)ᵀ) J_h`` before translating, and
+        ``J_ω ← R(R_j) J_ω + 2 u_j (∇w_j(y)ᵀ J_h)`` with ``∇w_j = −2σ² w (y − c)``.
+        """
+        y = np.array(x, dtype=float, copy=True).reshape(-1, 3)
+        n = len(y)
+        g = np.tile(quat.IDENTITY, (n, 1))
+        J_h = np.tile(np.eye(3), (n, 1, 1))
+        J_w = np.zeros((n, 3, 3))
+        for kind, c, v, width in zip(self.kind, self.center, self.vector, self.width, strict=True):
+            d = y - c
+            w2 = width * width
+            weight = np.exp(-w2 * np.einsum("ni,ni->n", d, d))
+            dJ = np.einsum("ni,nij->nj", d, J_h)  # (y − c)ᵀ J_h, row per point
+            if kind == TRANSLATION:
+                J_h = J_h - (2.0 * w2 * weight)[:, None, None] * v[None, :, None] * dJ[:, None, :]
+                y = y + weight[:, None] * v
+            else:
+                r = quat.exp(weight[:, None] * v)
+                J_w = quat.to_matrix(r) @ J_w + (2.0 * v)[None, :, None] * (
+                    (-2.0 * w2 * weight)[:, None] * dJ
+                )[:, None, :]
+                g = quat.mul(r, g)
+        return y, g, J_h, J_w
+
+    # ------------------------------------------------------------------------------- inverse
+
+    def inverse(
+        self, y: np.ndarray, q: np.ndarray | None = None, tol: float = 1e-14, max_iter: int = 60
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``Φ⁻¹(y, q) = (h⁻¹(y), ḡ(h⁻¹(y)) ⊗ q)``, undoing the steps in reverse order.
+
+        A translation step is undone by solving ``f(t) = t − exp(−ρ² ‖(y − c) − t v‖²) = 0`` on
+        [0, 1] (strictly increasing under the ρ bound) by Newton's method safeguarded by bisection.
+        """
+        x = np.array(y, dtype=float, copy=True).reshape(-1, 3)
+        out_q = np.tile(quat.IDENTITY, (len(x), 1)) if q is None else np.array(q, dtype=float).reshape(-1, 4)
+        for kind, c, v, width in zip(
+            self.kind[::-1], self.center[::-1], self.vector[::-1], self.width[::-1], strict=True
+        ):
+            w2 = width * width
+            if kind == ROTATION:
+                d = x - c
+                weight = np.exp(-w2 * np.einsum("ni,ni->n", d, d))
+                out_q = quat.mul(quat.exp(-weight[:, None] * v), out_q)
+            else:
+                t = _solve_translation_weight(x - c, v, w2, tol, max_iter)
+                x = x - t[:, None] * v
+        return x, out_q
+
+
+def _solve_translation_weight(a: np.ndarray, v: np.ndarray, w2: float, tol: float, max_iter: int) -> np.ndarray:
+    """Root t ∈ (0, 1] of ``t = exp(−w2 ‖a − t v‖²)`` for each row of ``a`` (N, 3)."""
+    n = len(a)
+    lo = np.zeros(n)
+    hi = np.ones(n)
+    t = np.exp(-w2 * np.einsum("ni,ni->n", a, a))  # the weight at y: a good first guess
+    av = a @ v
+    vv = float(v @ v)
+    active = np.ones(n, dtype=bool)
+    for _ in range(max_iter):
+        r2 = np.einsum("ni,ni->n", a, a) - 2.0 * t * av + t * t * vv
+        e = np.exp(-w2 * r2)
+        f = t - e
+        active &= np.abs(f) > tol
+        if not np.any(active):
+            break
+        lo = np.where(f < 0, t, lo)
+        hi = np.where(f > 0, t, hi)
+        df = 1.0 + 2.0 * w2 * e * (t * vv - av)
+        t_new = t - f / df
+        outside = ~((t_new > lo) & (t_new < hi))
+        t = np.where(active, np.where(outside, 0.5 * (lo + hi), t_new), t)
+    return t
+
+
+# ------------------------------------------------------------------------------------ fitting
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """Greedy fitting settings (SPEC §2.3). Lengths are relative to the data's extent L, so one set of
+    settings serves a 5 cm and a 50 cm demonstration.
+
+    Attributes:
+        iterations: maximum number of (translation, rotation) step pairs K.
+        beta: fraction of the worst position mismatch corrected per translation step (0, 1).
+        beta_q: fraction of the worst orientation mismatch corrected per rotation step (0, 1].
+        margin: μ < 1, ρ_j ≤ μ √(e/2)/‖v_j‖.
+        tol_position: stop when the max position error is below this (fraction of L).
+        tol_orientation_rad: stop when the max orientation error (full angle) is below this.
+        max_orientation_gradient: cap on θ_j σ_j √(2/e) L, the peak angle change per unit of L that
+            one rotation step can create (a sharp field gives huge ω nearby).
+        min_width: lower bound of ρ and σ (in 1/L): keeps each step local enough to matter.
+    """
+
+    iterations: int = 150
+    beta: float = 0.7
+    beta_q: float = 0.9
+    margin: float = 0.9
+    tol_position: float = 2e-4
+    tol_orientation_rad: float = 2e-3
+    max_orientation_gradient: float = 12.0
+    min_width: float = 0.25
+
+    def __post_init__(self) -> None:
+        checks = [
+            (1 <= self.iterations <= 5000, "iterations must be in [1, 5000]"),
+            (0.0 < self.beta < 1.0, "beta must be in (0, 1)"),
+            (0.0 < self.beta_q <= 1.0, "beta_q must be in (0, 1]"),
+            (0.0 < self.margin < 1.0, "margin must be in (0, 1)"),
+            (self.tol_position >= 0.0 and self.tol_orientation_rad >= 0.0, "tolerances must be >= 0"),
+            (self.max_orientation_gradient > 0.0, "max_orientation_gradient must be > 0"),
+            (self.min_width >= 0.0, "min_width must be >= 0"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(f"FitSettings: {message}")
+
+
+@dataclass
+class FitReport:
+    """What a fit achieved: max errors in m and rad (full angle), steps used, wall time in s."""
+
+    max_position_error_m: float
+    max_orientation_error_rad: float
+    mean_position_error_m: float
+    mean_orientation_error_rad: float
+    n_steps: int
+    fit_time_s: float
+    history: list[tuple[float, float]] = field(default_factory=list)
+
+
+def fit_pose_diffeomorphism(
+    source_x: np.ndarray,
+    source_q: np.ndarray,
+    target_x: np.ndarray,
+    target_q: np.ndarray,
+    settings: FitSettings | None = None,
+    translate: bool = True,
+    anchor: bool = True,
+) -> tuple[PoseDiffeomorphism, FitReport]:
+    """Greedy fit of Φ mapping each source pose to its target pose (one-to-one, SPEC §2.3).
+
+    Args:
+        source_x, target_x: (N, 3) positions, m.
+        source_q, target_q: (N, 4) unit quaternions, scalar-first.
+        settings: fitting settings (defaults: :class:`FitSettings`).
+        translate: False for Φ2 (``h = id``): rotation steps only.
+        anchor: append the exact-attractor steps (``h(0) = 0``, ``g(0) = q_I``).
+
+    Returns:
+        The diffeomorphism (in metres) and a :class:`FitReport`.
+    """
+    s = settings or FitSettings()
+    start = time.perf_counter()
+    src_x = np.asarray(source_x, dtype=float)
+    tgt_x = np.asarray(target_x, dtype=float)
+    src_q = quat.normalize(source_q)
+    tgt_q = quat.normalize(target_q)
+    if src_x.shape != tgt_x.shape or src_x.ndim != 2 or src_x.shape[1] != 3 or len(src_x) < 2:
+        raise ValueError(f"source and target positions must both be (N, 3), N >= 2; got {src_x.shape}, {tgt_x.shape}")
+    if src_q.shape != (len(src_x), 4) or tgt_q.shape != (len(src_x), 4):
+        raise ValueError(f"quaternions must be (N, 4) with N = {len(src_x)}")
+
+    # Work in units of the data's extent so that the settings are scale-free.
+    L = max(float(np.max(np.linalg.norm(np.vstack([src_x, tgt_x]), axis=1))), 1e-9)
+    z = src_x / L
+    y_t = tgt_x / L
+    qc = src_q.copy()
+    kinds: list[int] = []
+    centers: list[np.ndarray] = []
+    vectors: list[np.ndarray] = []
+    widths: list[float] = []
+    history: list[tuple[float, float]] = []
+
+    for _ in range(s.iterations):
+        pos_err = np.linalg.norm(y_t - z, axis=1)
+        rot_err = quat.distance(tgt_q, qc)
+        history.append((float(pos_err.max() * L), float(rot_err.max())))
+        pos_done = (not translate) or pos_err.max() <= s.tol_position
+        rot_done = rot_err.max() <= s.tol_orientation_rad
+        if pos_done and rot_done:
+            break
+        if not pos_done:
+            m = int(np.argmax(pos_err))
+            c = z[m].copy()
+            v = s.beta * (y_t[m] - z[m])
+            rho_max = s.margin * RHO_V_BOUND / max(float(np.linalg.norm(v)), 1e-300)
+            d2 = np.sum((z - c) ** 2, axis=1)
+
+            def pos_cost(rho: float, d2=d2, v=v, z=z) -> float:
+                moved = z + np.exp(-rho * rho * d2)[:, None] * v
+                return float(np.mean(np.linalg.norm(y_t - moved, axis=1)))
+
+            rho = _bounded_argmin(pos_cost, min(s.min_width, rho_max), rho_max)
+            z = z + np.exp(-rho * rho * d2)[:, None] * v
+            kinds.append(TRANSLATION)
+            centers.append(c * L)
+            vectors.append(v * L)
+            widths.append(rho / L)
+        rot_err = quat.distance(tgt_q, qc)
+        if rot_err.max() > s.tol_orientation_rad:
+            n = int(np.argmax(rot_err))
+            p = z[n].copy()
+            # Canonicalise before the power, or the power rotates the long way round.
+            u = quat.log(quat.mul(tgt_q[n], quat.conj(qc[n]))) * s.beta_q
+            theta = 2.0 * float(np.linalg.norm(u))
+            if theta > 1e-12:
+                sigma_max = s.max_orientation_gradient / (theta * _GRAD_W_PEAK)
+                d2 = np.sum((z - p) ** 2, axis=1)
+
+                def rot_cost(sigma: float, d2=d2, u=u, qc=qc) -> float:
+                    r = quat.exp(np.exp(-sigma * sigma * d2)[:, None] * u)
+                    return float(np.mean(quat.distance(tgt_q, quat.mul(r, qc))))
+
+                sigma = _bounded_argmin(rot_cost, min(s.min_width, sigma_max), sigma_max)
+                qc = quat.mul(quat.exp(np.exp(-sigma * sigma * d2)[:, None] * u), qc)
+                kinds.append(ROTATION)
+                centers.append(p * L)
+                vectors.append(u)
+                widths.append(sigma / L)
+
+    phi = PoseDiffeomorphism(
+        np.asarray(kinds, dtype=np.int64),
+        np.asarray(centers, dtype=float).reshape(-1, 3),
+        np.asarray(vectors, dtype=float).reshape(-1, 3),
+        np.asarray(widths, dtype=float),
+    )
+    if anchor:
+        phi = anchor_start(phi, src_x[0], src_q[0], tgt_x[0], tgt_q[0], L, translate=translate)
+        phi = anchor_at_origin(phi, L, translate=translate)
+    y_fit, q_fit = phi.forward(src_x, src_q)
+    pos_err = np.linalg.norm(y_fit - tgt_x, axis=1)
+    rot_err = quat.distance(q_fit, tgt_q)
+    report = FitReport(
+        max_position_error_m=float(pos_err.max()),
+        max_orientation_error_rad=float(rot_err.max()),
+        mean_position_error_m=float(pos_err.mean()),
+        mean_orientation_error_rad=float(rot_err.mean()),
+        n_steps=phi.n_steps,
+        fit_time_s=time.perf_counter() - start,
+        history=history,
+    )
+    return phi, report
+
+
+#: width of the anchoring steps, in 1/L: local enough that the start and origin anchors do not
+#: disturb each other (exp(−9) ≈ 1e−4 at a distance L), broad enough to stay smooth.
+_ANCHOR_WIDTH = 3.0
+
+
+def anchor_start(
+    phi: PoseDiffeomorphism,
+    source_x: np.ndarray,
+    source_q: np.ndarray,
+    target_x: np.ndarray,
+    target_q: np.ndarray,
+    length_m: float,
+    translate: bool = True,
+) -> PoseDiffeomorphism:
+    """Append steps that map the first source pose onto its target exactly.
+
+    The demonstration starts at rest, so Φ1 compresses A strongly along the path near its start: a
+    0.1 mm fit error there becomes millimetres in A and the reproduction starts ahead in time. One
+    translation (k = 1 at its centre) and one rotation at the start remove that error.
+    """
+    width = _ANCHOR_WIDTH / length_m
+    if translate:
+        y0, _ = phi.forward(np.reshape(source_x, (1, 3)))
+        v = np.asarray(target_x, dtype=float) - y0[0]
+        if np.linalg.norm(v) > 0.0:
+            phi = phi.appended(TRANSLATION, y0[0], v, min(width, 0.5 * RHO_V_BOUND / np.linalg.norm(v)))
+    y0, g0 = phi.forward(np.reshape(source_x, (1, 3)), np.reshape(source_q, (1, 4)))
+    u = quat.log(quat.mul(target_q, quat.conj(g0[0])))
+    if np.linalg.norm(u) > 0.0:
+        phi = phi.appended(ROTATION, y0[0], u, width)
+    return phi
+
+
+def anchor_at_origin(phi: PoseDiffeomorphism, length_m: float, translate: bool = True) -> PoseDiffeomorphism:
+    """Append the steps that make the attractor exact: ``h(0) = 0`` and ``g(0) = q_I``.
+
+    A translation centred at ``h(0)`` with ``v = −h(0)`` has k = 1 there, so the origin lands on 0;
+    a rotation centred at 0 with ``u = log ḡ(0)`` (weight 1 at 0) cancels ``g(0)``.
+    """
+    width = _ANCHOR_WIDTH / length_m
+    if translate:
+        h0, _ = phi.forward(np.zeros((1, 3)))
+        v = -h0[0]
+        if np.linalg.norm(v) > 0.0:
+            w = min(width, 0.5 * RHO_V_BOUND / np.linalg.norm(v))
+            phi = phi.appended(TRANSLATION, h0[0], v, w)
+    _, g0 = phi.forward(np.zeros((1, 3)))
+    u = quat.log(quat.conj(g0[0]))
+    if np.linalg.norm(u) > 0.0:
+        phi = phi.appended(ROTATION, np.zeros(3), u, width)
+    return phi
+
+
+def _bounded_argmin(cost, low: float, high: float) -> float:
+    """1-D bounded minimisation (Brent); the bounds themselves are candidates too."""
+    if high <= low:
+        return high
+    res = minimize_scalar(cost, bounds=(low, high), method="bounded", options={"xatol": 1e-3 * high})
+    best = float(res.x)
+    for cand in (low, high):
+        if cost(cand) < cost(best):
+            best = cand
+    return best

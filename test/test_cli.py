@@ -1,0 +1,55 @@
+"""The coupled-ds command line, run as a user would (in-process through main())."""
+
+import json
+
+import numpy as np
+
+from coupled_ds_ros import quaternion as quat
+from coupled_ds_ros.cli import main
+from coupled_ds_ros.demonstration import load_demonstration
+from coupled_ds_ros.paths import config_file
+
+DEMO = str(config_file("default_demo.csv"))
+
+
+def test_fit_rollout_evaluate_plot_end_to_end(tmp_path, capsys):
+    model = tmp_path / "model.npz"
+    assert main(["fit", DEMO, "-o", str(model), "--iterations", "150"]) == 0
+    out = capsys.readouterr().out
+    assert "max position error" in out and "mm" in out and "deg" in out and model.is_file()
+
+    rollout = tmp_path / "rollout.csv"
+    assert main(["rollout", str(model), "-o", str(rollout)]) == 0
+    r = load_demonstration(rollout)  # the output is itself a valid demonstration file
+    demo = load_demonstration(DEMO)
+    assert abs(r.duration_s - demo.duration_s) < 0.01
+    np.testing.assert_allclose(r.x[0], demo.x[0], atol=1e-9)
+    assert np.linalg.norm(r.x[-1] - demo.x[-1]) < 0.005
+
+    start = [0.5, -0.1, 0.5, 1.0, 0.0, 0.0, 0.0]
+    assert main(["rollout", str(model), "--start", *map(str, start), "--duration", "15", "--dt", "0.005",
+                 "-o", str(rollout)]) == 0  # fmt: skip
+    r = load_demonstration(rollout)
+    np.testing.assert_allclose(r.x[0], start[:3], atol=1e-12)
+    assert np.linalg.norm(r.x[-1] - demo.x[-1]) < 1e-3
+    assert quat.distance(r.q[-1], demo.q[-1]) < 0.01
+
+    capsys.readouterr()
+    assert main(["evaluate", str(model), DEMO, "--starts", "12", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["convergence"]["rate"] == 1.0
+    assert result["reproduction"]["position_max_m"] < 0.01
+    assert result["tick_us"]["median"] > 0
+
+    plots = tmp_path / "plots"
+    assert main(["plot", str(model), DEMO, "-o", str(plots)]) == 0
+    for name in ("diffeomorphisms.png", "streamlines.png", "rollouts.png"):
+        assert (plots / name).stat().st_size > 20_000
+
+
+def test_errors_are_one_line_messages_with_exit_code_2(tmp_path, capsys):
+    assert main(["fit", str(tmp_path / "nope.csv"), "-o", str(tmp_path / "m.npz")]) == 2
+    assert "nope.csv" in capsys.readouterr().err
+    (tmp_path / "bad.npz").write_text("garbage")
+    assert main(["rollout", str(tmp_path / "bad.npz"), "-o", str(tmp_path / "r.csv")]) == 2
+    assert "not a readable model" in capsys.readouterr().err
