@@ -265,7 +265,11 @@ def spin_until_shutdown(node_factory: Callable[..., Node], args: list[str] | Non
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
+    stopping = False
+
     def _raise_interrupt(signum: int, frame: Any) -> None:
+        nonlocal stopping
+        stopping = True
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, _raise_interrupt)
@@ -277,9 +281,11 @@ def spin_until_shutdown(node_factory: Callable[..., Node], args: list[str] | Non
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception as exc:  # start-up errors: a clear message, not a traceback wall
-        print(f"error: {exc}", flush=True)
-        code = 1
+    except Exception as exc:
+        # The interrupt can surface inside a pybind11 call as another exception: still a clean stop.
+        if not stopping:
+            print(f"error: {exc}", flush=True)  # start-up errors: a clear message, not a traceback wall
+            code = 1
     finally:
         if node is not None:
             on_shutdown = getattr(node, "on_shutdown", None)

@@ -1,0 +1,203 @@
+"""ds_node in process: a pose in → the core's twist out, staleness → zeros, parameters, shutdown."""
+
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+
+from coupled_ds_ros import quaternion as quat
+from coupled_ds_ros.coupled_ds import limit_twist
+from coupled_ds_ros.ds_node import DsNode
+from coupled_ds_ros.moving_target import pose_in_grasp_frame, twist_to_base
+from coupled_ds_ros.ros_utils import (
+    State,
+    make_pose_stamped,
+    make_twist_stamped,
+    sensor_qos,
+    twist_to_arrays,
+)
+
+P_G = np.array([0.55, 0.05, 0.25])
+Q_G = quat.exp(np.array([0.0, 0.6, 0.2]))
+
+
+class Rig:
+    """ds_node plus a probe node that plays target_node and ik_node."""
+
+    def __init__(self, ctx, ds, overrides=(), unstamped=False):
+        params = [Parameter(k, value=v) for k, v in overrides]
+        if unstamped:
+            params.append(Parameter("publish_unstamped", value=True))
+        self.ds_node = DsNode(ds=ds, context=ctx, parameter_overrides=params)
+        self.probe = Node("probe", context=ctx)
+        self.ex = SingleThreadedExecutor(context=ctx)
+        self.ex.add_node(self.ds_node)
+        self.ex.add_node(self.probe)
+        self.pub_target = self.probe.create_publisher(PoseStamped, "/coupled_ds/target", 10)
+        self.pub_target_twist = self.probe.create_publisher(TwistStamped, "/coupled_ds/target_twist", 10)
+        self.pub_ee = self.probe.create_publisher(PoseStamped, "/coupled_ds/ee_pose", 10)
+        self.twists = []
+        self.status = []
+        msg_type = Twist if unstamped else TwistStamped
+        self.probe.create_subscription(msg_type, "/coupled_ds/twist", self.twists.append, sensor_qos(100))
+        self.probe.create_subscription(String, "/ds_node/status", lambda m: self.status.append(m.data), 100)
+        assert self.spin_until(lambda: self.pub_ee.get_subscription_count() >= 1 and len(self.twists) > 0)
+
+    def spin_until(self, predicate, timeout_s=5.0):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.ex.spin_once(timeout_sec=0.002)
+            if predicate():
+                return True
+        return False
+
+    def send(self, p_E, q_E, p_G=P_G, q_G=Q_G, v_G=None, w_G=None):
+        stamp = self.probe.get_clock().now().to_msg()
+        self.pub_target.publish(make_pose_stamped("base_link", stamp, p_G, q_G))
+        if v_G is not None:
+            self.pub_target_twist.publish(make_twist_stamped("base_link", stamp, v_G, w_G))
+        self.pub_ee.publish(make_pose_stamped("base_link", stamp, p_E, q_E))
+
+    def latest_twist(self):
+        msg = self.twists[-1]
+        lin, ang = twist_to_arrays(msg if isinstance(msg, Twist) else msg.twist)
+        return np.concatenate([lin, ang])
+
+    def close(self):
+        self.ex.shutdown()
+        self.ds_node.destroy_node()
+        self.probe.destroy_node()
+
+
+@pytest.fixture
+def rig(ros_context, default_ds):
+    r = Rig(ros_context, default_ds)
+    yield r
+    r.close()
+
+
+def expected_twist(ds, p_E, q_E, p_G, q_G, v_G, w_G, max_lin=0.25, max_ang=1.0, max_ff=(0.5, 1.5)):
+    x_rel, q_rel = pose_in_grasp_frame(p_E, q_E, p_G, q_G)
+    v, w = ds.twist(x_rel[None], q_rel[None])
+    rel, _ = limit_twist(np.concatenate([v[0], w[0]]), max_lin, max_ang)
+    ff, _ = limit_twist(np.concatenate([v_G, w_G]), *max_ff)
+    v_E, w_E = twist_to_base(rel[:3], rel[3:], p_E, p_G, q_G, ff[:3], ff[3:])
+    return np.concatenate([v_E, w_E])
+
+
+def test_waits_for_a_target_and_publishes_zeros_meanwhile(rig):
+    assert rig.spin_until(lambda: len(rig.status) > 3)
+    assert rig.status[-1] == State.WAITING_FOR_TARGET.value
+    assert np.all(rig.latest_twist() == 0.0)
+
+
+def test_pose_in_gives_the_cores_twist_out_in_the_base_frame(rig, default_ds):
+    demo = default_ds.demo
+    # The end effector at the demonstration's 30th pose, expressed in the base frame through G.
+    p_E = P_G + quat.rotate(Q_G, demo.x[30])
+    q_E = quat.mul(Q_G, demo.q[30])
+    v_G, w_G = np.array([0.05, -0.02, 0.0]), np.array([0.0, 0.0, 0.3])
+    for _ in range(3):
+        rig.send(p_E, q_E, v_G=v_G, w_G=w_G)
+        rig.spin_until(lambda: False, 0.02)
+    n = len(rig.twists)
+    assert rig.spin_until(lambda: len(rig.twists) > n + 2)
+    expected = expected_twist(default_ds, p_E, q_E, P_G, Q_G, v_G, w_G)
+    np.testing.assert_allclose(rig.latest_twist(), expected, atol=1e-9)
+    assert np.linalg.norm(expected[:3]) > 0.05  # a real motion, not a trivial zero
+    assert rig.ds_node.state == State.TRACKING
+    # Without the feedforward the bottle's own motion is not added.
+    rig.ds_node.set_parameters([Parameter("use_target_twist", value=False)])
+    rig.send(p_E, q_E, v_G=v_G, w_G=w_G)
+    n = len(rig.twists)
+    rig.spin_until(lambda: len(rig.twists) > n + 3)
+    np.testing.assert_allclose(rig.latest_twist(), expected_twist(default_ds, p_E, q_E, P_G, Q_G, 0 * v_G, 0 * w_G),
+                               atol=1e-9)  # fmt: skip
+
+
+def test_stale_end_effector_pose_gives_zero_twist_within_the_timeout(rig):
+    rig.send(P_G + np.array([0.1, 0.1, 0.1]), Q_G)
+    assert rig.spin_until(lambda: rig.ds_node.state == State.TRACKING)
+    t0 = time.monotonic()
+    # Keep the target fresh but stop the end-effector pose.
+    ok = rig.spin_until(lambda: rig.ds_node.state == State.STALE_INPUT, 1.0)
+    while not ok and time.monotonic() - t0 < 1.0:
+        rig.pub_target.publish(make_pose_stamped("base_link", rig.probe.get_clock().now().to_msg(), P_G, Q_G))
+        ok = rig.spin_until(lambda: rig.ds_node.state == State.STALE_INPUT, 0.01)
+    assert ok and time.monotonic() - t0 < 0.1 + 0.1  # ee_pose_timeout_s = 0.1 (+ scheduling slack)
+    n = len(rig.twists)
+    assert rig.spin_until(lambda: len(rig.twists) > n + 2)
+    assert np.all(rig.latest_twist() == 0.0)
+    assert rig.status[-1] == State.STALE_INPUT.value
+
+
+def test_stale_target_gives_zero_twist(rig):
+    rig.send(P_G + np.array([0.1, 0.1, 0.1]), Q_G)
+    assert rig.spin_until(lambda: rig.ds_node.state == State.TRACKING)
+    deadline = time.monotonic() + 1.0
+    while rig.ds_node.state != State.STALE_INPUT and time.monotonic() < deadline:
+        rig.pub_ee.publish(make_pose_stamped("base_link", rig.probe.get_clock().now().to_msg(),
+                                             P_G + np.array([0.1, 0.1, 0.1]), Q_G))  # fmt: skip
+        rig.spin_until(lambda: False, 0.01)
+    assert rig.ds_node.state == State.STALE_INPUT and "target" in rig.ds_node.reason
+    assert np.all(rig.ds_node.last_twist_base == 0.0)
+
+
+def test_non_finite_inputs_are_ignored_and_do_not_reach_the_twist(rig):
+    rig.send(P_G + np.array([0.1, 0.0, 0.0]), Q_G)
+    assert rig.spin_until(lambda: rig.ds_node.state == State.TRACKING)
+    stamp = rig.probe.get_clock().now().to_msg()
+    rig.pub_target.publish(make_pose_stamped("base_link", stamp, np.array([np.nan, 0, 0]), Q_G))
+    rig.pub_ee.publish(make_pose_stamped("base_link", stamp, P_G, np.zeros(4)))
+    rig.spin_until(lambda: False, 0.05)
+    assert np.all(np.isfinite(rig.ds_node._target[0]))
+    assert all(np.all(np.isfinite(twist_to_arrays(m.twist)[0])) for m in rig.twists)
+
+
+def test_converged_status_at_the_grasp_pose(rig):
+    rig.send(P_G, Q_G)
+    assert rig.spin_until(lambda: rig.ds_node.state == State.CONVERGED)
+    assert np.linalg.norm(rig.latest_twist()) < 1e-9
+
+
+def test_invalid_parameters_are_refused_with_the_reason(rig):
+    results = rig.ds_node.set_parameters([Parameter("max_linear_speed_m_s", value=-1.0)])
+    assert not results[0].successful and results[0].reason
+    results = rig.ds_node.set_parameters([Parameter("target_timeout_s", value="soon")])
+    assert not results[0].successful
+    assert rig.ds_node.params["max_linear_speed_m_s"] == 0.25
+    assert rig.ds_node.set_parameters([Parameter("max_linear_speed_m_s", value=0.1)])[0].successful
+    assert rig.ds_node.params["max_linear_speed_m_s"] == 0.1
+
+
+def test_shutdown_publishes_zero_twist(rig):
+    rig.send(P_G + np.array([0.2, 0.0, 0.0]), Q_G)
+    assert rig.spin_until(lambda: np.linalg.norm(rig.latest_twist()) > 0)  # moving
+    rig.ex.remove_node(rig.ds_node)  # no more timer ticks: only on_shutdown() publishes now
+    rig.ds_node.on_shutdown()
+    # Messages from one publisher arrive in order: the last one must be the zero twist.
+    assert rig.spin_until(lambda: np.all(rig.latest_twist() == 0.0), 2.0)
+
+
+def test_unstamped_twist_option(ros_context, default_ds):
+    r = Rig(ros_context, default_ds, unstamped=True)
+    try:
+        r.send(P_G + np.array([0.1, 0.1, 0.0]), Q_G)
+        assert r.spin_until(lambda: r.ds_node.state == State.TRACKING)
+        n = len(r.twists)
+        assert r.spin_until(lambda: len(r.twists) > n + 2)
+        assert isinstance(r.twists[-1], Twist) and np.linalg.norm(r.latest_twist()) > 0
+    finally:
+        r.close()
+
+
+def test_start_up_fails_clearly_on_a_bad_model_file(ros_context, tmp_path):
+    bad = tmp_path / "bad.npz"
+    bad.write_text("not a model")
+    with pytest.raises(ValueError, match=r"bad\.npz"):
+        DsNode(context=ros_context, parameter_overrides=[Parameter("model_path", value=str(bad))])

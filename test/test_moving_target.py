@@ -1,0 +1,461 @@
+"""Moving-target math (SPEC §2.8) and the Vicon filtering pipeline (SPEC §4), without ROS."""
+
+import math
+
+import numpy as np
+import pytest
+
+from coupled_ds_ros import quaternion as quat
+from coupled_ds_ros.moving_target import (
+    DropReason,
+    GateDecision,
+    OutlierGate,
+    RigidTransform,
+    StalenessMonitor,
+    TargetTracker,
+    TrackerConfig,
+    TwistEstimator,
+    compose_grasp_pose,
+    pose_in_grasp_frame,
+    twist_in_grasp_frame,
+    twist_to_base,
+    validate_pose,
+)
+
+RNG_SEED = 7
+
+
+def _same_rotation(q1, q2, tol=1e-12):
+    return float(quat.distance(q1, q2)) < tol
+
+
+def _random_transform(rng):
+    return RigidTransform(rng.normal(size=3), quat.random_uniform(1, rng)[0])
+
+
+# ------------------------------------------------------------------------------ transforms
+
+
+def test_compose_grasp_pose_equals_homogeneous_matrix_product():
+    rng = np.random.default_rng(RNG_SEED)
+    for _ in range(20):
+        T_bW, T_WO, T_OG = (_random_transform(rng) for _ in range(3))
+        p, q = compose_grasp_pose(T_bW, T_WO.p, T_WO.q, T_OG)
+        M = T_bW.matrix() @ T_WO.matrix() @ T_OG.matrix()
+        np.testing.assert_allclose(p, M[:3, 3], atol=1e-12)
+        np.testing.assert_allclose(quat.to_matrix(q), M[:3, :3], atol=1e-12)
+
+
+def test_rigid_transform_inverse_and_apply_round_trip():
+    rng = np.random.default_rng(RNG_SEED)
+    T = _random_transform(rng)
+    points = rng.normal(size=(5, 3))
+    np.testing.assert_allclose(T.inverse().apply(T.apply(points)), points, atol=1e-12)
+    ident = T.compose(T.inverse())
+    np.testing.assert_allclose(ident.p, 0.0, atol=1e-12)
+    assert _same_rotation(ident.q, quat.IDENTITY)
+
+
+def test_pose_into_grasp_frame_and_back_is_identity():
+    rng = np.random.default_rng(RNG_SEED)
+    for _ in range(50):
+        p_G, p_E = rng.normal(size=(2, 3))
+        q_G, q_E = quat.random_uniform(2, rng)
+        x_rel, q_rel = pose_in_grasp_frame(p_E, q_E, p_G, q_G)
+        back = RigidTransform(p_G, q_G).compose(RigidTransform(x_rel, q_rel))
+        np.testing.assert_allclose(back.p, p_E, atol=1e-12)
+        np.testing.assert_allclose(back.q, q_E, atol=1e-12)  # same sign too: q_G ⊗ q̄_G ⊗ q_E
+
+
+def test_grasp_pose_itself_maps_to_origin_and_identity_for_either_sign():
+    rng = np.random.default_rng(RNG_SEED)
+    p_G = rng.normal(size=3)
+    q_G = quat.random_uniform(1, rng)[0]
+    for q_E in (q_G, -q_G):
+        x_rel, q_rel = pose_in_grasp_frame(p_G, q_E, p_G, q_G)
+        np.testing.assert_allclose(x_rel, 0.0, atol=1e-15)
+        assert quat.angle(q_rel) < 1e-7
+
+
+def test_pose_in_grasp_frame_accepts_lists():
+    x_rel, q_rel = pose_in_grasp_frame([1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0],
+                                       [math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)])
+    # G rotated +90° about z: the base x axis is G's −y axis.
+    np.testing.assert_allclose(x_rel, [0.0, -1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(q_rel, [math.sqrt(0.5), 0.0, 0.0, -math.sqrt(0.5)], atol=1e-12)
+
+
+def _moving_scene(t):
+    """Grasp frame and relative pose both moving (analytic), plus their exact rates at t."""
+    v0, a0 = np.array([0.2, -0.1, 0.05]), np.array([0.3, 0.1, -0.2])
+    w_G = np.array([0.4, -0.7, 0.9])  # world-frame, constant
+    q_G0 = quat.normalize(np.array([0.8, 0.1, -0.3, 0.5]))
+    p_G = np.array([0.5, 0.1, 0.2]) + v0 * t + 0.5 * a0 * t**2
+    q_G = quat.mul(quat.exp(0.5 * w_G * t), q_G0)
+    xd_rel, xa_rel = np.array([-0.1, 0.3, 0.2]), np.array([0.05, -0.4, 0.1])
+    w_rel = np.array([-0.5, 0.2, 1.1])  # world-frame ω′ of q′, in G coordinates, constant
+    q_rel0 = quat.normalize(np.array([0.3, -0.6, 0.2, 0.7]))
+    x_rel = np.array([0.2, -0.15, 0.3]) + xd_rel * t + 0.5 * xa_rel * t**2
+    q_rel = quat.mul(quat.exp(0.5 * w_rel * t), q_rel0)
+    rates = dict(v_G=v0 + a0 * t, w_G=w_G, xdot_rel=xd_rel + xa_rel * t, w_rel=w_rel)
+    return p_G, q_G, x_rel, q_rel, rates
+
+
+def _composed_ee(t):
+    p_G, q_G, x_rel, q_rel, _ = _moving_scene(t)
+    T_E = RigidTransform(p_G, q_G).compose(RigidTransform(x_rel, q_rel))
+    return T_E.p, T_E.q
+
+
+def test_twist_to_base_matches_finite_differences_when_object_and_relative_pose_move():
+    for t in (0.0, 0.37, 1.3):
+        p_G, q_G, _, _, r = _moving_scene(t)
+        p_E, _ = _composed_ee(t)
+        v_E, w_E = twist_to_base(r["xdot_rel"], r["w_rel"], p_E, p_G, q_G, r["v_G"], r["w_G"])
+        d = 1e-6
+        (p1, q1), (p0, q0) = _composed_ee(t + d), _composed_ee(t - d)
+        np.testing.assert_allclose(v_E, (p1 - p0) / (2 * d), atol=1e-7)
+        np.testing.assert_allclose(w_E, 2 * quat.log(quat.mul(q1, quat.conj(q0))) / (2 * d), atol=1e-7)
+
+
+def test_twist_to_base_without_target_twist_lags_a_moving_target():
+    """The feedforward matters: dropping (v_G, ω_G) gives a wrong end-effector twist."""
+    t = 0.37
+    p_G, q_G, _, _, r = _moving_scene(t)
+    p_E, _ = _composed_ee(t)
+    v_E, _ = twist_to_base(r["xdot_rel"], r["w_rel"], p_E, p_G, q_G, np.zeros(3), np.zeros(3))
+    d = 1e-6
+    v_true = (_composed_ee(t + d)[0] - _composed_ee(t - d)[0]) / (2 * d)
+    assert np.linalg.norm(v_E - v_true) > 0.1
+
+
+def test_twist_in_grasp_frame_inverts_twist_to_base():
+    rng = np.random.default_rng(RNG_SEED)
+    for _ in range(20):
+        xd, wr, p_E, p_G, v_G, w_G = rng.normal(size=(6, 3))
+        q_G = quat.random_uniform(1, rng)[0]
+        v_E, w_E = twist_to_base(xd, wr, p_E, p_G, q_G, v_G, w_G)
+        xd2, wr2 = twist_in_grasp_frame(v_E, w_E, p_E, p_G, q_G, v_G, w_G)
+        np.testing.assert_allclose(xd2, xd, atol=1e-12)
+        np.testing.assert_allclose(wr2, wr, atol=1e-12)
+
+
+# ------------------------------------------------------------------------------ validation
+
+P_OK = np.array([0.5, 0.0, 0.1])
+
+
+def _v(x, y, z):
+    return np.array([x, y, z], dtype=float)
+
+
+@pytest.mark.parametrize(
+    ("p", "q", "reason"),
+    [
+        ([np.nan, 0.0, 0.1], [1.0, 0.0, 0.0, 0.0], DropReason.NON_FINITE),
+        ([0.5, np.inf, 0.1], [1.0, 0.0, 0.0, 0.0], DropReason.NON_FINITE),
+        (P_OK, [1.0, np.nan, 0.0, 0.0], DropReason.NON_FINITE),
+        (P_OK, [-np.inf, 0.0, 0.0, 0.0], DropReason.NON_FINITE),
+        ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], DropReason.ALL_ZERO),
+        (P_OK, [0.0, 0.0, 0.0, 0.0], DropReason.ZERO_QUATERNION),
+        (P_OK, [1e-9, 0.0, 0.0, 0.0], DropReason.ZERO_QUATERNION),
+        (P_OK, [0.5, 0.0, 0.0, 0.0], DropReason.NON_UNIT_QUATERNION),
+        (P_OK, [1.0, 1.0, 0.0, 0.0], DropReason.NON_UNIT_QUATERNION),
+    ],
+)
+def test_validate_pose_rejects_bad_pose_with_reason(p, q, reason):
+    check = validate_pose(p, q, unit_tolerance=0.05)
+    assert not check.ok
+    assert check.reason is reason
+    assert check.p is None and check.q is None
+
+
+def test_validate_pose_accepts_default_ros_quaternion_at_origin():
+    """A default-constructed ROS Quaternion is the identity (w = 1): valid, even at the origin."""
+    check = validate_pose([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0])
+    assert check.ok
+    np.testing.assert_array_equal(check.q, [1.0, 0.0, 0.0, 0.0])
+
+
+def test_validate_pose_normalises_small_norm_error_and_keeps_sign():
+    q = np.array([-0.5, 0.5, 0.5, 0.5]) * 1.02
+    check = validate_pose(P_OK, q, unit_tolerance=0.05)
+    assert check.ok
+    assert np.linalg.norm(check.q) == pytest.approx(1.0, abs=1e-15)
+    np.testing.assert_allclose(check.q, [-0.5, 0.5, 0.5, 0.5], atol=1e-15)
+
+
+# ---------------------------------------------------------------------------- outlier gate
+
+Q_I = quat.IDENTITY
+
+
+def _gate():
+    return OutlierGate(max_speed_mps=2.0, max_angular_speed_radps=6.0, slack_m=0.01, slack_rad=0.05,
+                       reacquire_samples=5)
+
+
+def test_gate_accepts_physically_possible_motion():
+    gate = _gate()
+    dt = 0.005
+    for k in range(100):  # 1.5 m/s and 5 rad/s: inside the limits
+        q = quat.exp(0.5 * np.array([0.0, 0.0, 5.0]) * k * dt)
+        assert gate.check(k * dt, np.array([1.5 * k * dt, 0.0, 0.0]), q) is GateDecision.ACCEPTED
+
+
+def test_gate_rejects_single_position_spike_and_keeps_tracking():
+    gate = _gate()
+    assert gate.check(0.000, P_OK, Q_I) is GateDecision.ACCEPTED
+    assert gate.check(0.005, P_OK + _v(0.3, 0.0, 0.0), Q_I) is GateDecision.REJECTED  # 60 m/s
+    assert gate.check(0.010, P_OK + _v(0.001, 0.0, 0.0), Q_I) is GateDecision.ACCEPTED
+
+
+def test_gate_rejects_orientation_flip():
+    gate = _gate()
+    gate.check(0.0, P_OK, Q_I)
+    flipped = quat.exp(0.5 * np.array([math.pi / 2, 0.0, 0.0]))  # 90° in 5 ms
+    assert gate.check(0.005, P_OK, flipped) is GateDecision.REJECTED
+
+
+def test_gate_reacquires_after_sustained_consistent_new_pose():
+    gate = _gate()
+    gate.check(0.0, P_OK, Q_I)
+    new_p = P_OK + _v(0.0, 0.4, 0.0)
+    decisions = [gate.check(0.005 * (k + 1), new_p + _v(0.0005 * k, 0.0, 0.0), Q_I) for k in range(6)]
+    assert decisions[:4] == [GateDecision.REJECTED] * 4
+    assert decisions[4] is GateDecision.REACQUIRED  # the 5th consistent sample
+    assert decisions[5] is GateDecision.ACCEPTED  # tracking around the new place
+    assert gate.check(0.035, P_OK, Q_I) is GateDecision.REJECTED  # the old place is now the jump
+
+
+def test_gate_reports_reacquire_when_a_reachable_jump_continues_the_rejected_samples():
+    """A jump that becomes reachable after a few rejections is still a discontinuity, not motion."""
+    gate = _gate()
+    gate.check(0.0, P_OK, Q_I)
+    new_p = P_OK + _v(0.0, 0.045, 0.0)  # reachable at 2 m/s (+1 cm slack) after 17.5 ms
+    decisions = [gate.check(0.005 * (k + 1), new_p, Q_I) for k in range(4)]
+    assert decisions == [GateDecision.REJECTED] * 3 + [GateDecision.REACQUIRED]
+
+
+def test_gate_rejects_marker_swaps_interleaved_with_the_true_pose():
+    gate = _gate()
+    rng = np.random.default_rng(RNG_SEED)
+    for k in range(200):  # every other sample a wrong solution 0.2-1 m away, in random directions
+        t = 0.005 * k
+        if k % 2:
+            p = P_OK + rng.choice([-1.0, 1.0], size=3) * rng.uniform(0.2, 1.0, size=3)
+            assert gate.check(t, p, Q_I) is GateDecision.REJECTED
+        else:
+            assert gate.check(t, P_OK, Q_I) is GateDecision.ACCEPTED
+
+
+def test_gate_never_reacquires_scattered_outliers_out_of_reach():
+    gate = _gate()
+    rng = np.random.default_rng(RNG_SEED)
+    gate.check(0.0, P_OK, Q_I)
+    for k in range(1, 200):  # 1 s of garbage 5-10 m away: farther than 2 m/s can go, never consistent
+        p = P_OK + rng.choice([-1.0, 1.0], size=3) * rng.uniform(5.0, 10.0, size=3)
+        assert gate.check(0.005 * k, p, Q_I) is GateDecision.REJECTED
+
+
+def test_gate_accepts_a_big_move_after_a_long_enough_gap():
+    gate = _gate()
+    gate.check(0.0, P_OK, Q_I)
+    assert gate.check(0.5, P_OK + _v(0.8, 0.0, 0.0), Q_I) is GateDecision.ACCEPTED  # 1.6 m/s over 0.5 s
+
+
+def test_gate_rejects_reacquire_samples_below_two():
+    with pytest.raises(ValueError, match="reacquire_samples"):
+        OutlierGate(reacquire_samples=1)
+
+
+# -------------------------------------------------------------------------- twist estimator
+
+
+def _feed(est, ts, pose_fn):
+    for t in ts:
+        p, q = pose_fn(t)
+        est.update(t, p, q)
+
+
+def test_estimator_is_exact_for_constant_linear_and_angular_velocity():
+    v = np.array([0.3, -0.2, 0.1])
+    w = np.array([0.5, 1.0, -0.8])
+    q0 = quat.normalize(np.array([0.9, 0.1, 0.3, -0.2]))
+    est = TwistEstimator(cutoff_hz=5.0)
+    _feed(est, np.arange(0.0, 1.5, 0.005), lambda t: (P_OK + v * t, quat.mul(quat.exp(0.5 * w * t), q0)))
+    # 1.5 s ≫ 1/(2π·5 Hz) = 32 ms: the start-up transient is gone.
+    np.testing.assert_allclose(est.linear, v, atol=1e-9)
+    np.testing.assert_allclose(est.angular, w, atol=1e-9)
+
+
+def test_estimator_is_exact_with_irregular_sample_spacing():
+    rng = np.random.default_rng(RNG_SEED)
+    ts = np.cumsum(rng.uniform(0.001, 0.009, size=400))  # jittered stamps, the poses match them
+    v, w = np.array([-0.25, 0.05, 0.2]), np.array([0.0, 0.0, 2.0])
+    est = TwistEstimator(cutoff_hz=5.0)
+    _feed(est, ts, lambda t: (v * t, quat.exp(0.5 * w * t)))
+    np.testing.assert_allclose(est.linear, v, atol=1e-9)
+    np.testing.assert_allclose(est.angular, w, atol=1e-9)
+
+
+def test_estimator_ignores_quaternion_sign_flips():
+    w = np.array([0.0, 1.2, 0.0])
+    est = TwistEstimator(cutoff_hz=5.0)
+    _feed(est, np.arange(0.0, 1.0, 0.005),
+          lambda t: (P_OK, quat.exp(0.5 * w * t) * (-1.0 if int(t / 0.005) % 2 else 1.0)))
+    np.testing.assert_allclose(est.angular, w, atol=1e-9)
+
+
+def test_estimator_goes_to_zero_when_object_stops():
+    v = np.array([0.3, 0.0, 0.0])
+    w = np.array([0.0, 0.0, 1.0])
+    t_stop = 1.0
+
+    def pose(t):
+        s = min(t, t_stop)
+        return P_OK + v * s, quat.exp(0.5 * w * s)
+
+    est = TwistEstimator(cutoff_hz=5.0)
+    _feed(est, np.arange(0.0, t_stop + 0.005, 0.005), pose)
+    assert np.linalg.norm(est.linear) > 0.2  # moving
+    _feed(est, np.arange(t_stop + 0.005, t_stop + 0.4, 0.005), pose)
+    # ~12 time constants after the stop: (1 + 12.6) e^-12.6 ≈ 5e-5 of the speed is left.
+    assert np.linalg.norm(est.linear) < 3e-5
+    assert np.linalg.norm(est.angular) < 1e-4
+
+
+def test_estimator_time_constant_follows_cutoff():
+    f_c = 2.0
+    est = TwistEstimator(cutoff_hz=f_c)
+    tau = 1.0 / (2 * math.pi * f_c)
+    dt = 0.001
+    ts = np.arange(0.0, tau + dt / 2, dt)
+    _feed(est, ts, lambda t: (np.array([t, 0.0, 0.0]), Q_I))  # 1 m/s step at t = 0
+    # The raw rate is exact from the first difference on; two cascaded stages with ts[-1] ≈ τ:
+    n = len(ts) - 1
+    alpha = 1.0 - math.exp(-dt / tau)
+    stage2_exact = 1.0 - (1.0 - alpha) ** n * (1.0 + n * alpha)  # discrete form of the line below
+    assert est.linear[0] == pytest.approx(stage2_exact, abs=1e-9)
+    assert est.linear[0] == pytest.approx(1.0 - 2.0 * math.exp(-1.0), abs=0.01)  # 1 − (1 + t/τ) e^{−t/τ}
+
+
+def test_estimator_smooths_position_noise():
+    rng = np.random.default_rng(RNG_SEED)
+    v = np.array([0.2, 0.0, 0.0])
+    sigma = 0.0005  # Vicon-class noise
+    est = TwistEstimator(cutoff_hz=5.0)
+    errors = []
+    for t in np.arange(0.0, 3.0, 0.005):
+        est.update(t, v * t + sigma * rng.standard_normal(3), Q_I)
+        if t > 0.5:
+            errors.append(est.linear - v)
+    raw_sigma = math.sqrt(2) * sigma / 0.005  # a plain finite difference: 0.14 m/s per axis
+    # Second order: ≈ 0.02 of it (a single first-order stage would leave ≈ 0.1).
+    assert np.sqrt(np.mean(np.square(errors))) < 0.04 * raw_sigma
+
+
+def test_estimator_drops_duplicate_and_out_of_order_stamps():
+    est = TwistEstimator(cutoff_hz=5.0)
+    v = np.array([0.1, 0.0, 0.0])
+    _feed(est, np.arange(0.0, 1.0, 0.005), lambda t: (v * t, Q_I))
+    before = est.linear
+    t_last = 0.995
+    assert est.update(t_last, P_OK, Q_I) is False  # duplicate stamp, different (bad) content
+    assert est.update(t_last - 0.1, P_OK, Q_I) is False  # out of order
+    np.testing.assert_array_equal(est.linear, before)
+    assert est.update(t_last + 0.005, v * (t_last + 0.005), Q_I) is True
+    np.testing.assert_allclose(est.linear, v, rtol=1e-6)
+
+
+def test_estimator_restarts_from_zero_after_a_long_gap():
+    est = TwistEstimator(cutoff_hz=5.0, reset_gap_s=0.2)
+    _feed(est, np.arange(0.0, 0.5, 0.005), lambda t: (np.array([0.3 * t, 0.0, 0.0]), Q_I))
+    assert est.update(1.5, np.array([5.0, 0.0, 0.0]), Q_I)  # 1 s gap, far away
+    np.testing.assert_array_equal(est.linear, 0.0)
+    np.testing.assert_array_equal(est.angular, 0.0)
+
+
+# ------------------------------------------------------------------------------ staleness
+
+
+def test_staleness_monitor_times_out():
+    mon = StalenessMonitor(timeout_s=0.2)
+    assert mon.is_stale(0.0) and mon.age_s(0.0) == math.inf  # nothing received yet
+    mon.mark_good(10.0)
+    assert not mon.is_stale(10.15)
+    assert mon.is_stale(10.25)
+    mon.mark_good(10.3)
+    assert not mon.is_stale(10.4)
+
+
+# ------------------------------------------------------------------------------- pipeline
+
+
+def _tracker(**kw):
+    T_bW = RigidTransform([0.1, -0.2, 0.0], quat.exp(0.5 * np.array([0.0, 0.0, 0.3])))
+    T_OG = RigidTransform([0.0, 0.0, 0.05], [math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0])
+    return TargetTracker(TrackerConfig(T_bW=T_bW, T_OG=T_OG, **{"reacquire_samples": 5, **kw}))
+
+
+def test_tracker_counts_every_drop_reason_and_accepts_good_poses():
+    tr = _tracker()
+    assert tr.update(0.000, P_OK, Q_I).accepted
+    assert tr.update(0.005, [np.nan, 0, 0], Q_I).reason is DropReason.NON_FINITE
+    assert tr.update(0.010, [0, 0, 0], [0, 0, 0, 0]).reason is DropReason.ALL_ZERO
+    assert tr.update(0.015, P_OK, [0, 0, 0, 0]).reason is DropReason.ZERO_QUATERNION
+    assert tr.update(0.020, P_OK, [2.0, 0, 0, 0]).reason is DropReason.NON_UNIT_QUATERNION
+    assert tr.update(0.000, P_OK, Q_I).reason is DropReason.STAMP_NOT_INCREASING
+    assert tr.update(0.025, P_OK + _v(1.0, 0, 0), Q_I).reason is DropReason.OUTLIER
+    assert tr.update(0.030, P_OK, Q_I).accepted
+    assert tr.accepted_count == 2
+    assert dict(tr.dropped) == {
+        "non_finite": 1, "all_zero": 1, "zero_quaternion": 1, "non_unit_quaternion": 1,
+        "stamp_not_increasing": 1, "outlier": 1,
+    }
+
+
+def test_tracker_twist_is_the_grasp_frame_twist_in_base():
+    """Rotating bottle: v_G includes the lever arm of the grasp offset, rotated into the base frame."""
+    tr = _tracker()
+    w_W = np.array([0.0, 0.0, 0.8])  # bottle spinning about its vertical axis
+    for t in np.arange(0.0, 1.0, 0.005):
+        res = tr.update(t, P_OK, quat.exp(0.5 * w_W * t))
+    q_bW, p_bG, p_bO = tr.config.T_bW.q, res.p_grasp_base, tr.config.T_bW.apply(P_OK)
+    w_b = quat.rotate(q_bW, w_W)
+    np.testing.assert_allclose(res.omega_grasp_base, w_b, atol=1e-9)
+    # Finite differences of a rotating point (chord, not tangent): accurate to O((ω dt)²).
+    np.testing.assert_allclose(res.v_grasp_base, np.cross(w_b, p_bG - p_bO), atol=1e-4)
+
+
+def test_tracker_reacquire_restarts_twist_without_a_jump_velocity():
+    tr = _tracker()
+    for k in range(50):
+        tr.update(0.005 * k, P_OK, Q_I)
+    results = [tr.update(0.25 + 0.005 * k, P_OK + _v(0.0, 0.5, 0.0), Q_I) for k in range(6)]
+    assert [r.reason for r in results[:4]] == [DropReason.OUTLIER] * 4
+    assert results[4].accepted and results[4].reacquired
+    assert tr.reacquired_count == 1
+    np.testing.assert_array_equal(results[4].v_grasp_base, 0.0)
+    assert np.linalg.norm(results[5].v_grasp_base) < 1e-12
+
+
+def test_tracker_teleport_never_shows_up_as_a_velocity_spike():
+    # Default gate (3 m/s, slack 2 cm); re-acquire by count disabled in effect: the jump becomes
+    # reachable after ~45 ms and must still restart the estimator.
+    tr = _tracker(reacquire_samples=50)
+    speeds = []
+    for k in range(200):
+        p = P_OK if k < 100 else P_OK + _v(0.0, 0.15, 0.0)  # 15 cm jump: reachable after ~45 ms
+        res = tr.update(0.005 * k, p, Q_I)
+        if res.accepted:
+            speeds.append(np.linalg.norm(res.v_grasp_base))
+    assert tr.reacquired_count == 1
+    assert max(speeds) < 1e-12
+
+
+def test_tracker_reset_accepts_next_pose_anywhere_even_with_an_older_stamp():
+    tr = _tracker()
+    tr.update(10.0, P_OK, Q_I)
+    tr.reset()  # e.g. the input went stale; a replayed bag restarts its clock
+    assert tr.update(1.0, P_OK + _v(2.0, 0, 0), Q_I).accepted

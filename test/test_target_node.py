@@ -1,0 +1,279 @@
+"""target_node in process: QoS, composed grasp pose, bad input (SPEC §4), staleness, parameters."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+import yaml
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+
+from coupled_ds_ros import quaternion as quat
+from coupled_ds_ros.paths import config_file
+from coupled_ds_ros.ros_utils import State, command_qos, make_pose_stamped, sensor_qos, twist_to_arrays
+from coupled_ds_ros.target_node import (
+    INPUT_TOPIC,
+    TARGET_TOPIC,
+    TARGET_TWIST_TOPIC,
+    TargetNode,
+    default_values,
+)
+
+P_BOTTLE = np.array([0.5, 0.0, 0.1])
+Q_I = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+class Probe:
+    """Test side: publishers on the Vicon topic (both QoS), recorders of everything target_node sends."""
+
+    def __init__(self, ctx, **node_kwargs):
+        self.executor = SingleThreadedExecutor(context=ctx)
+        self.target = TargetNode(context=ctx, **node_kwargs)
+        self.node = Node("probe", context=ctx)
+        self.pub_reliable = self.node.create_publisher(PoseStamped, INPUT_TOPIC, command_qos())
+        self.pub_best_effort = self.node.create_publisher(PoseStamped, INPUT_TOPIC, sensor_qos())
+        self.targets: list[PoseStamped] = []
+        self.twists: list[TwistStamped] = []
+        self.status: list[str] = []
+        self.node.create_subscription(PoseStamped, TARGET_TOPIC, self.targets.append, 50)
+        self.node.create_subscription(TwistStamped, TARGET_TWIST_TOPIC, self.twists.append, 50)
+        self.node.create_subscription(String, "/target_node/status", lambda m: self.status.append(m.data), 50)
+        self.executor.add_node(self.target)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate, timeout_s=5.0):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.005)
+            if predicate():
+                return True
+        return predicate()
+
+    def spin_for(self, duration_s):
+        self.spin_until(lambda: False, duration_s)
+
+    def wait_connected(self):
+        t = self.target
+        assert self.spin_until(
+            lambda: self.pub_reliable.get_subscription_count() >= 1
+            and t._pub_target.get_subscription_count() >= 1
+            and t._pub_twist.get_subscription_count() >= 1
+            and t._pub_status.get_subscription_count() >= 1
+        ), "discovery timed out"
+
+    def send(self, p, q, pub=None, stamp=None, frame="vicon_world", wait=True):
+        """Publish one Vicon pose; with ``wait``, spin until target_node processed it."""
+        pub = pub or self.pub_reliable
+        stamp = stamp or self.node.get_clock().now().to_msg()
+        seen = self.target.accepted_count + sum(self.target.dropped.values())
+        pub.publish(make_pose_stamped(frame, stamp, p, q))
+        if wait:
+            assert self.spin_until(
+                lambda: self.target.accepted_count + sum(self.target.dropped.values()) > seen, 2.0
+            ), "target_node never processed the pose"
+        return stamp
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=0.1)
+        self.target.destroy_node()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def probe_factory(ros_context):
+    made = []
+
+    def make(**kwargs):
+        p = Probe(ros_context, **kwargs)
+        made.append(p)
+        return p
+
+    yield make
+    for p in made:
+        p.close()
+
+
+def _pose_arrays(msg: PoseStamped):
+    o = msg.pose.orientation
+    return np.array([msg.pose.position.x, msg.pose.position.y, msg.pose.position.z]), np.array([o.w, o.x, o.y, o.z])
+
+
+def _homogeneous(p, q):
+    T = np.eye(4)
+    T[:3, :3] = quat.to_matrix(np.asarray(q, dtype=float) / np.linalg.norm(q))
+    T[:3, 3] = p
+    return T
+
+
+# ---------------------------------------------------------------------------------- tests
+
+
+@pytest.mark.parametrize("qos", ["reliable", "best_effort"])
+def test_pose_from_reliable_and_best_effort_publishers_is_received(probe_factory, qos):
+    probe = probe_factory()
+    probe.wait_connected()
+    pub = probe.pub_reliable if qos == "reliable" else probe.pub_best_effort
+
+    def resend_until_received():  # best effort may lose a message in flight
+        probe.send(P_BOTTLE, Q_I, pub=pub, wait=False)
+        return bool(probe.targets)
+
+    assert probe.spin_until(resend_until_received, 3.0)
+    assert probe.target.accepted_count >= 1
+    assert probe.target.state is State.TRACKING
+
+
+def test_status_is_waiting_for_target_before_first_pose(probe_factory):
+    probe = probe_factory()
+    probe.wait_connected()
+    assert probe.spin_until(lambda: len(probe.status) >= 3, 2.0)
+    assert set(probe.status) == {State.WAITING_FOR_TARGET.value}
+    assert not probe.targets and not probe.twists
+
+
+def test_published_grasp_pose_equals_composed_calibration_and_offset(probe_factory):
+    xyz_bW, q_bW = [0.3, -0.2, 0.05], list(quat.exp(0.5 * np.array([0.0, 0.0, 0.7])))
+    xyz_OG, q_OG = [0.0, 0.02, 0.08], list(quat.normalize(np.array([0.9, 0.2, -0.3, 0.1])))
+    probe = probe_factory(parameter_overrides=[
+        Parameter("world_to_base_xyz", value=xyz_bW),
+        Parameter("world_to_base_quat_wxyz", value=[float(v) for v in q_bW]),
+        Parameter("grasp_offset_xyz", value=xyz_OG),
+        Parameter("grasp_offset_quat_wxyz", value=[float(v) for v in q_OG]),
+        Parameter("base_frame", value="ur_base"),
+    ])
+    probe.wait_connected()
+    p_WO = np.array([0.45, 0.1, 0.12])
+    q_WO = quat.normalize(np.array([0.95, 0.05, 0.1, 0.28]))
+    stamp = probe.send(p_WO, q_WO)
+    assert probe.spin_until(lambda: probe.targets and probe.twists, 2.0)
+    msg = probe.targets[-1]
+    assert msg.header.frame_id == "ur_base" and probe.twists[-1].header.frame_id == "ur_base"
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (stamp.sec, stamp.nanosec)
+    T_expected = _homogeneous(xyz_bW, q_bW) @ _homogeneous(p_WO, q_WO) @ _homogeneous(xyz_OG, q_OG)
+    p, q = _pose_arrays(msg)
+    np.testing.assert_allclose(p, T_expected[:3, 3], atol=1e-9)
+    np.testing.assert_allclose(quat.to_matrix(q), T_expected[:3, :3], atol=1e-9)
+
+
+def test_default_grasp_offset_approaches_upright_bottle_horizontally(probe_factory):
+    probe = probe_factory()
+    probe.wait_connected()
+    probe.send(P_BOTTLE, Q_I)
+    assert probe.spin_until(lambda: bool(probe.targets), 2.0)
+    p, q = _pose_arrays(probe.targets[-1])
+    R = quat.to_matrix(q)
+    np.testing.assert_allclose(p, P_BOTTLE, atol=1e-12)  # TCP on the bottle axis
+    np.testing.assert_allclose(R[:, 2], [1.0, 0.0, 0.0], atol=1e-12)  # approach: horizontal, away from base
+    np.testing.assert_allclose(R[:, 1], [0.0, 1.0, 0.0], atol=1e-12)  # fingers close horizontally
+
+
+def test_bad_poses_are_dropped_counted_and_last_target_kept(probe_factory):
+    probe = probe_factory()
+    probe.wait_connected()
+    probe.send(P_BOTTLE, Q_I)
+    assert probe.spin_until(lambda: len(probe.targets) == 1, 2.0)
+    good_stamp = probe.targets[-1].header.stamp
+    bad = [
+        ([math.nan, 0.0, 0.1], Q_I),
+        ([0.5, 0.0, 0.1], [math.inf, 0.0, 0.0, 0.0]),
+        ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]),  # the all-zero occlusion pose
+        ([0.5, 0.0, 0.1], [0.0, 0.0, 0.0, 0.0]),
+        ([0.5, 0.0, 0.1], [0.5, 0.0, 0.0, 0.0]),
+        ([1.5, 0.0, 0.1], Q_I),  # 1 m jump within milliseconds
+    ]
+    for p, q in bad:
+        probe.send(np.array(p), np.array(q))
+    probe.send(P_BOTTLE, Q_I, stamp=good_stamp)  # duplicate stamp
+    probe.spin_for(0.1)
+    assert dict(probe.target.dropped) == {
+        "non_finite": 2, "all_zero": 1, "zero_quaternion": 1, "non_unit_quaternion": 1, "outlier": 1,
+        "stamp_not_increasing": 1,
+    }
+    assert len(probe.targets) == 1  # nothing published for a dropped pose: the last good one stands
+    p, _ = _pose_arrays(probe.targets[-1])
+    np.testing.assert_allclose(p, P_BOTTLE, atol=1e-12)
+    assert probe.target.state is State.TRACKING
+    probe.send(P_BOTTLE + 0.001, Q_I)
+    assert probe.spin_until(lambda: len(probe.targets) == 2, 2.0)
+
+
+def test_pose_in_unexpected_frame_is_dropped(probe_factory):
+    probe = probe_factory(parameter_overrides=[Parameter("expected_frame_id", value="vicon_world")])
+    probe.wait_connected()
+    probe.send(P_BOTTLE, Q_I, frame="map")
+    assert probe.target.dropped["wrong_frame"] == 1 and probe.target.accepted_count == 0
+    probe.send(P_BOTTLE, Q_I, frame="vicon_world")
+    assert probe.target.accepted_count == 1
+
+
+def test_moving_bottle_gives_nonzero_twist_then_stale_gives_status_and_one_zero_twist(probe_factory):
+    probe = probe_factory(parameter_overrides=[Parameter("timeout_s", value=0.1)])
+    probe.wait_connected()
+    t0 = time.monotonic()
+    for _ in range(40):  # 0.2 m/s along x, stamped and placed at the same real time
+        t = time.monotonic() - t0
+        probe.send(P_BOTTLE + np.array([0.2 * t, 0.0, 0.0]), Q_I)
+        probe.spin_for(0.004)
+    assert probe.spin_until(lambda: len(probe.twists) >= 40, 2.0)
+    v_last, _ = twist_to_arrays(probe.twists[-1].twist)
+    assert v_last[0] == pytest.approx(0.2, rel=0.3)
+    assert probe.status[-1] == State.TRACKING.value
+    assert probe.spin_until(lambda: probe.status and probe.status[-1] == State.STALE_INPUT.value, 1.0)
+    probe.spin_for(0.3)  # several more staleness checks: still exactly one zero twist
+    # The first pose's twist is zero too (no history yet): count from the second one.
+    zeros = [m for m in probe.twists[1:] if not any(np.concatenate(twist_to_arrays(m.twist)))]
+    assert len(zeros) == 1 and probe.twists[-1] is zeros[0]
+    assert probe.target.zero_twists_published == 1
+    assert probe.status[-1] == State.STALE_INPUT.value
+    # Back: accepted wherever the bottle is now (history reset), TRACKING again, twist from zero.
+    n = len(probe.twists)
+    probe.send(P_BOTTLE + np.array([0.5, 0.0, 0.0]), Q_I)
+    assert probe.spin_until(lambda: len(probe.twists) > n and probe.status[-1] == State.TRACKING.value, 1.0)
+    np.testing.assert_array_equal(np.concatenate(twist_to_arrays(probe.twists[-1].twist)), 0.0)
+
+
+def test_invalid_parameter_is_refused_with_reason_and_old_value_kept(probe_factory):
+    probe = probe_factory()
+    node = probe.target
+    cases = [
+        Parameter("timeout_s", value=-1.0),
+        Parameter("grasp_offset_quat_wxyz", value=[0.0, 0.0, 0.0, 0.0]),
+        Parameter("world_to_base_xyz", value=[0.0, 0.0]),
+        Parameter("reacquire_samples", value=1),
+    ]
+    for param in cases:
+        before = node.get_parameter(param.name).value
+        (result,) = node.set_parameters([param])
+        assert not result.successful, param.name
+        assert result.reason, param.name
+        after = node.get_parameter(param.name).value
+        assert list(after) == list(before) if isinstance(before, list | tuple) else after == before
+    (result,) = node.set_parameters([Parameter("grasp_offset_quat_wxyz", value=[0.0, 0.0, 0.0, 0.0])])
+    assert "unit quaternion" in result.reason
+
+
+def test_valid_calibration_change_is_applied_to_the_next_pose(probe_factory):
+    probe = probe_factory()
+    probe.wait_connected()
+    probe.send(P_BOTTLE, Q_I)
+    (result,) = probe.target.set_parameters([Parameter("world_to_base_xyz", value=[0.0, 0.0, 0.5])])
+    assert result.successful
+    probe.send(P_BOTTLE, Q_I)
+    assert probe.spin_until(lambda: len(probe.targets) == 2, 2.0)
+    p, _ = _pose_arrays(probe.targets[-1])
+    np.testing.assert_allclose(p, P_BOTTLE + np.array([0.0, 0.0, 0.5]), atol=1e-12)
+
+
+def test_invalid_parameter_at_startup_raises_with_reason(ros_context):
+    with pytest.raises(ValueError, match="unit quaternion"):
+        TargetNode(context=ros_context,
+                   parameter_overrides=[Parameter("world_to_base_quat_wxyz", value=[0.0, 0.0, 0.0, 0.5])])
+
+
+def test_config_yaml_holds_the_node_defaults():
+    values = yaml.safe_load(config_file("target_node.yaml").read_text())["target_node"]["ros__parameters"]
+    assert values == default_values()
