@@ -297,3 +297,20 @@ def spin_until_shutdown(node_factory: Callable[..., Node], args: list[str] | Non
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def control_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Any:
+    """A timer for a control loop that must keep running whatever ``use_sim_time`` says.
+
+    With ``use_sim_time`` false (always, on a real arm) this is the node's own system-time timer,
+    which every executor handles efficiently (rclpy's EventsExecutor spins a core on timers of a
+    separate steady clock). With ``use_sim_time`` true and no ``/clock`` publisher a ROS-time timer
+    would never fire and the last velocity command would persist, so the loop runs on the steady
+    clock instead.
+    """
+    from rclpy.clock import Clock, ClockType
+
+    if node.get_parameter("use_sim_time").value:
+        node.get_logger().warning("use_sim_time is set: the control loop runs on the steady clock anyway")
+        return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    return node.create_timer(period_s, callback)

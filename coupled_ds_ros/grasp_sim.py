@@ -1,0 +1,349 @@
+"""``grasp_sim``: the whole grasp loop in one process, over real DDS topics, without hardware.
+
+    fake_vicon ──/vicon/bottle/bottle──> target_node ──/coupled_ds/target(+_twist)──> ds_node
+    ──/coupled_ds/twist──> ik_node ──/forward_velocity_controller/commands──> ur5e_sim ──/joint_states──┐
+          ^                          └──/gripper_controller/commands──> (simulated 2F-85)             │
+          └───────────────────────────────── /coupled_ds/ee_pose <── ik_node <─────────────────────────┘
+
+All five nodes share one MultiThreadedExecutor. A recorder samples the simulator's true state at
+``--log-rate-hz`` and writes, to ``--output DIR``: ``report.json``, ``log.csv`` and the paper's
+Fig. 3 / Fig. 4 (``position.png``, ``orientation.png``: robot vs grasp pose over time).
+
+Scenarios: ``static``, ``carried`` (a person carries the bottle, then puts it down), ``pushed``
+(static bottle, the arm is pushed mid-way), ``occluded`` (carried with Vicon gaps), ``noisy``,
+``teleport`` and ``paper`` (carried, pushed mid-way, settles, grasped: the seed paper's experiment).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.executors import Executor, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from coupled_ds_ros import quaternion as quat
+from coupled_ds_ros.coupled_ds import CoupledDS
+from coupled_ds_ros.ds_node import DsNode
+from coupled_ds_ros.fake_vicon import FakeVicon
+from coupled_ds_ros.ik_node import IkNode
+from coupled_ds_ros.moving_target import compose_grasp_pose
+from coupled_ds_ros.ros_utils import State
+from coupled_ds_ros.target_node import TargetNode, tracker_config_from
+from coupled_ds_ros.ur5e_sim import Ur5eSim
+
+#: missed DS cycles are counted from this time on (s): before it, DDS discovery is still going on.
+WARMUP_S = 1.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What the bottle does (fake_vicon parameters) and when the arm is pushed (TCP, m, base frame)."""
+
+    vicon: dict[str, Any]
+    pushes_tcp_m: tuple[tuple[float, tuple[float, float, float]], ...] = ()
+    duration_s: float = 20.0
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "static": Scenario({"scenario": "static"}, duration_s=12.0),
+    "carried": Scenario({"scenario": "carried", "carry_duration_s": 8.0, "start_delay_s": 0.0}, duration_s=22.0),
+    "pushed": Scenario({"scenario": "static"}, ((2.0, (0.06, -0.08, 0.06)),), duration_s=14.0),
+    "occluded": Scenario({"scenario": "occluded", "carry_duration_s": 8.0, "start_delay_s": 0.0}, duration_s=22.0),
+    "noisy": Scenario({"scenario": "noisy", "carry_duration_s": 6.0}, duration_s=20.0),
+    "teleport": Scenario({"scenario": "teleport", "teleport_time_s": 2.0}, duration_s=16.0),
+    "paper": Scenario(
+        {"scenario": "carried", "carry_duration_s": 10.0, "start_delay_s": 0.0}, ((6.0, (0.0, 0.10, 0.06)),), 26.0
+    ),
+}
+
+LOG_COLUMNS = (
+    "t", "ee_x", "ee_y", "ee_z", "ee_qw", "ee_qx", "ee_qy", "ee_qz",
+    "grasp_x", "grasp_y", "grasp_z", "grasp_qw", "grasp_qx", "grasp_qy", "grasp_qz",
+    "bottle_x", "bottle_y", "bottle_z", "position_error_m", "orientation_error_rad",
+    "max_joint_speed_rad_s", "gripper_rad", "ik_state", "ds_state", "target_state",
+)  # fmt: skip
+
+
+@dataclass
+class Run:
+    """Everything a scenario run produced; ``report`` is what goes to report.json."""
+
+    report: dict[str, Any]
+    rows: list[list[Any]] = field(default_factory=list)
+
+
+class GraspSim:
+    """Builds the nodes of one scenario on a context, runs them, and records what happened.
+
+    Args:
+        scenario: a key of :data:`SCENARIOS`.
+        ds: a fitted DS (default: ds_node fits the default demonstration).
+        rate_hz: rate of the DS, IK and simulator loops (Hz).
+        seed: seed of the bottle motion.
+        log_rate_hz: rate of the recorder (Hz).
+        context: rclpy context (default: the global one, initialised by the caller).
+        executor: see :func:`make_executor`.
+    """
+
+    def __init__(
+        self,
+        scenario: str,
+        ds: CoupledDS | None = None,
+        rate_hz: float = 500.0,
+        seed: int = 0,
+        log_rate_hz: float = 50.0,
+        context: Any = None,
+        executor: str = "events",
+    ) -> None:
+        if scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}")
+        self.scenario_name = scenario
+        rate_hz = float(rate_hz)
+        self.scenario = SCENARIOS[scenario]
+        kw = {"context": context} if context is not None else {}
+        vicon = {"seed": seed, **self.scenario.vicon}
+        self.vicon = FakeVicon(parameter_overrides=_params(vicon), **kw)
+        self.target = TargetNode(**kw)
+        self.ds = DsNode(ds=ds, parameter_overrides=_params({"rate_hz": rate_hz}), **kw)
+        self.ik = IkNode(parameter_overrides=_params({"rate_hz": rate_hz}), **kw)
+        self.sim = Ur5eSim(parameter_overrides=_params({"rate_hz": rate_hz}), **kw)
+        for t_s, dp in self.scenario.pushes_tcp_m:
+            self.sim.schedule_push(t_s, tcp_m=np.array(dp))
+        self.recorder = Node("grasp_sim_recorder", **kw)
+        self.nodes = [self.vicon, self.target, self.ds, self.ik, self.sim, self.recorder]
+        self.executor: Executor = make_executor(executor, context)
+        for node in self.nodes:
+            self.executor.add_node(node)
+        cfg = tracker_config_from(self.target.params.values)
+        self._T_bW, self._T_OG = cfg.T_bW, cfg.T_OG
+        self.rows: list[list[Any]] = []
+        self.time_to_grasp_s: float | None = None
+        self._missed_at_warmup: int | None = None  # DDS discovery makes the first second irregular
+        self.error_at_grasp: tuple[float, float] | None = None  # (m, rad) to the true grasp pose
+        self._t0 = time.monotonic()
+        self.recorder.create_timer(1.0 / log_rate_hz, self._record)
+
+    def true_grasp_pose(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(grasp position, grasp quaternion, bottle position) in the base frame at scenario time t_s."""
+        p_WO, q_WO = self.vicon.motion.true_pose_at(t_s)
+        p_G, q_G = compose_grasp_pose(self._T_bW, p_WO, q_WO, self._T_OG)
+        return p_G, q_G, self._T_bW.apply(p_WO)
+
+    def _record(self) -> None:
+        t = time.monotonic() - self._t0
+        p_E, q_E = self.sim.tcp_pose()
+        p_G, q_G, p_O = self.true_grasp_pose(t)
+        err_p = float(np.linalg.norm(p_E - p_G))
+        err_q = float(quat.distance(q_E, q_G))
+        if self._missed_at_warmup is None and t >= WARMUP_S:
+            self._missed_at_warmup = self.ds.missed_cycles
+        if self.time_to_grasp_s is None and self.ik.gripper_close_requests > 0:
+            self.time_to_grasp_s = t
+            self.error_at_grasp = (err_p, err_q)
+        self.rows.append([
+            round(t, 4), *p_E, *q_E, *p_G, *q_G, *p_O, err_p, err_q, self.sim.max_joint_speed_rad_s,
+            self.sim.gripper_position_rad, self.ik.state.value, self.ds.state.value, self.target.state.value,
+        ])  # fmt: skip
+
+    def run(self, duration_s: float, stop_after_grasp_s: float = 1.5, progress: bool = True) -> Run:
+        """Spin for ``duration_s`` (or until ``stop_after_grasp_s`` after the gripper closed)."""
+        self._t0 = time.monotonic()
+        next_print = 0.0
+        try:
+            while True:
+                self.executor.spin_once(timeout_sec=0.01)
+                t = time.monotonic() - self._t0
+                if t >= duration_s:
+                    break
+                if (self.time_to_grasp_s is not None and stop_after_grasp_s >= 0
+                        and t >= self.time_to_grasp_s + stop_after_grasp_s):  # fmt: skip
+                    break
+                if progress and t >= next_print and self.rows:
+                    r = self.rows[-1]
+                    print(f"t={t:5.1f} s  ik={r[22]:<18} ds={r[23]:<18} target={r[24]:<18} "
+                          f"error {r[18] * 100:6.2f} cm {math.degrees(r[19]):6.1f} deg", flush=True)  # fmt: skip
+                    next_print += 1.0
+        finally:
+            self.ik.on_shutdown()  # zeros, as on a real robot
+            self.ds.on_shutdown()
+        return Run(self.report(), self.rows)
+
+    def report(self) -> dict[str, Any]:
+        last = self.rows[-1] if self.rows else None
+        ik = self.ik.params.values
+        at_grasp = self.error_at_grasp
+        # Converged: at the (true) grasp pose when the gripper closed, or at the end if it never did.
+        e_p, e_q = at_grasp if at_grasp else ((last[18], last[19]) if last else (math.inf, math.inf))
+        return {
+            "scenario": self.scenario_name,
+            "converged": bool(e_p <= 2 * ik["grasp_position_tolerance_m"]
+                              and e_q <= 2 * ik["grasp_orientation_tolerance_rad"]),
+            "position_error_at_grasp_m": at_grasp[0] if at_grasp else None,
+            "orientation_error_at_grasp_rad": at_grasp[1] if at_grasp else None,
+            "grasped": self.ik.state == State.GRASPED,
+            "grasp_closed_count": int(self.sim.gripper_close_commands),
+            "gripper_close_requests": int(self.ik.gripper_close_requests),
+            "time_to_grasp_s": self.time_to_grasp_s,
+            "final_position_error_m": last[18] if last else None,
+            "final_orientation_error_rad": last[19] if last else None,
+            "max_joint_speed_rad_s": float(self.sim.max_joint_speed_rad_s),
+            "joint_speed_limit_rad_s": float(ik["joint_speed_limit_rad_s"]),
+            "joint_speed_violations": int(self.sim.speed_violations),
+            "missed_cycles": int(self.ds.missed_cycles - (self._missed_at_warmup or 0)),
+            "missed_cycles_including_startup": int(self.ds.missed_cycles),
+            "ds_ticks": int(self.ds.ticks),
+            "pushes_applied": len(self.sim.pushes_applied),
+            "vicon_dropped": {k: int(v) for k, v in self.target.dropped.items()},
+            "duration_s": last[0] if last else 0.0,
+        }
+
+    def destroy(self) -> None:
+        for node in self.nodes:
+            node.destroy_node()
+
+
+EXECUTORS = ("events", "single", "multi")
+
+
+def make_executor(kind: str, context: Any = None) -> Executor:
+    """The executor that serves all nodes of the scenario.
+
+    ``events``: rclpy's C++ EventsExecutor (rclpy.experimental): on this 2-core machine it sustains
+    five nodes at 1 kHz each on about half a core. ``single``/``multi``: rclpy's Python
+    SingleThreaded/MultiThreadedExecutor, which rebuild the wait set on every callback: with the
+    five nodes of this loop they cannot hold 500 Hz (``multi`` is the slower one, GIL-bound).
+    """
+    kw = {"context": context} if context is not None else {}
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:  # an older rclpy: fall back to the plain one
+            return SingleThreadedExecutor(**kw)
+        return EventsExecutor(**kw)
+    if kind == "multi":
+        return MultiThreadedExecutor(num_threads=2, **kw)
+    if kind == "single":
+        return SingleThreadedExecutor(**kw)
+    raise ValueError(f"unknown executor {kind!r}; choose from {', '.join(EXECUTORS)}")
+
+
+def _params(values: dict[str, Any]) -> list[Parameter]:
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def write_outputs(run: Run, out_dir: Path) -> list[Path]:
+    """report.json, log.csv and the two figures."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "report.json").write_text(json.dumps(run.report, indent=2) + "\n")
+    with (out_dir / "log.csv").open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(LOG_COLUMNS)
+        writer.writerows(run.rows)
+    return [out_dir / "report.json", out_dir / "log.csv", *plot_run(run, out_dir)]
+
+
+def plot_run(run: Run, out_dir: Path) -> list[Path]:
+    """The seed paper's Fig. 3 (positions) and Fig. 4 (orientations) for this run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not run.rows:
+        return []
+    data = np.array([r[:22] for r in run.rows], dtype=float)
+    t = data[:, 0]
+    grasp_t = run.report.get("time_to_grasp_s")
+    paths = []
+    for name, cols, labels, unit in (
+        ("position.png", (1, 8), "xyz", "m"),
+        ("orientation.png", (4, 11), ("qw", "qx", "qy", "qz"), ""),
+    ):
+        fig, ax = plt.subplots(figsize=(10, 4.5))
+        for k, label in enumerate(labels):
+            ax.plot(t, data[:, cols[1] + k], color=f"C{k}", linewidth=3, alpha=0.35)
+            ax.plot(t, data[:, cols[0] + k], color=f"C{k}", label=f"{label} robot (thick: grasp pose)")
+        if grasp_t is not None:
+            ax.axvline(grasp_t, color="k", linestyle="--", label="gripper closes")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(f"[{unit}]" if unit else "quaternion")
+        what = "Position" if name.startswith("position") else "Orientation"
+        ax.set_title(f"{what} of the robot and of the grasp pose on the bottle ({run.report['scenario']})")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, ncol=2)
+        fig.tight_layout()
+        fig.savefig(out_dir / name, dpi=100)
+        plt.close(fig)
+        paths.append(out_dir / name)
+    return paths
+
+
+def run_scenario(
+    scenario: str,
+    duration_s: float | None = None,
+    rate_hz: float = 500.0,
+    seed: int = 0,
+    ds: CoupledDS | None = None,
+    stop_after_grasp_s: float = 1.5,
+    progress: bool = True,
+    context: Any = None,
+    executor: str = "events",
+) -> Run:
+    """Build, run and tear down one scenario (rclpy must be initialised on ``context``)."""
+    sim = GraspSim(scenario, ds=ds, rate_hz=rate_hz, seed=seed, context=context, executor=executor)
+    try:
+        return sim.run(duration_s or sim.scenario.duration_s, stop_after_grasp_s, progress)
+    finally:
+        sim.destroy()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="grasp_sim", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--scenario", default="paper", choices=sorted(SCENARIOS))
+    parser.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
+    parser.add_argument("--output", type=Path, default=Path("out/grasp_sim"))
+    parser.add_argument("--rate-hz", type=float, default=500.0, help="DS, IK and simulator rate (Hz)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--executor", choices=EXECUTORS, default="events",
+                        help="rclpy's EventsExecutor (default), SingleThreadedExecutor or MultiThreadedExecutor")
+    parser.add_argument("--model", type=Path, help="fitted model (.npz); default: fit the default demonstration")
+    parser.add_argument("--stop-after-grasp", type=float, default=1.5,
+                        help="stop this many seconds after the gripper closed (negative: run the full duration)")
+    args = parser.parse_args(rclpy.utilities.remove_ros_args(sys.argv[1:] if argv is None else argv))
+    rclpy.init()
+    try:
+        ds = None
+        if args.model is not None:
+            from coupled_ds_ros.model_io import load_model
+
+            ds = load_model(args.model)
+        print(f"grasp_sim: scenario '{args.scenario}', loops at {args.rate_hz:g} Hz, output {args.output}")
+        run = run_scenario(args.scenario, args.duration, args.rate_hz, args.seed, ds, args.stop_after_grasp,
+                           executor=args.executor)
+    except KeyboardInterrupt:
+        return 130
+    except ValueError as exc:
+        print(f"grasp_sim: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        rclpy.try_shutdown()
+    for path in write_outputs(run, args.output):
+        print(f"wrote {path}")
+    r = run.report
+    print(json.dumps(r, indent=2))
+    return 0 if r["grasped"] and r["grasp_closed_count"] == 1 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

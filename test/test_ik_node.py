@@ -1,0 +1,473 @@
+"""ik_node in-process: joint states + twist in, UR joint velocities out; bad input, grasp, parameters."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+
+from coupled_ds_ros.gripper import ROBOTIQ_2F85_CLOSED_RAD
+from coupled_ds_ros.ik_node import PARAM_SPECS, IkNode, dls_config_from
+from coupled_ds_ros.kinematics import UR_JOINT_NAMES, ArmKinematics, DlsIkController, example_robot_data_urdf
+from coupled_ds_ros.paths import config_file
+from coupled_ds_ros.ros_utils import fill_pose, fill_twist
+
+Q0 = np.array([0.0, -1.55, 1.64, -1.67, -1.57, 0.0])
+TWIST = np.array([0.03, -0.02, 0.01, 0.05, 0.0, -0.1])  # [m/s; rad/s], base frame
+FAST_RAMP = 1000.0  # rad/s²: the ramp reaches the DLS output in one 2 ms cycle
+
+
+def joint_state(q, names=UR_JOINT_NAMES, extra=True):
+    msg = JointState()
+    msg.name = list(names)
+    order = [UR_JOINT_NAMES.index(n) for n in names]
+    msg.position = [float(q[i]) for i in order]
+    if extra:  # the sim and many drivers also publish the gripper joint
+        msg.name.append("robotiq_85_left_knuckle_joint")
+        msg.position.append(0.0)
+    return msg
+
+
+def twist_msg(twist, frame="base_link"):
+    msg = TwistStamped()
+    msg.header.frame_id = frame
+    fill_twist(msg.twist, twist[:3], twist[3:])
+    return msg
+
+
+def target_msg(p, q_wxyz):
+    msg = PoseStamped()
+    msg.header.frame_id = "base_link"
+    fill_pose(msg.pose, p, q_wxyz)
+    return msg
+
+
+class Harness:
+    """The node under test plus a test node that streams inputs at 100 Hz and records outputs."""
+
+    def __init__(self, ctx, **params):
+        params.setdefault("joint_accel_limit_rad_s2", FAST_RAMP)
+        overrides = [Parameter(k, value=v) for k, v in params.items()]
+        self.node = IkNode(context=ctx, parameter_overrides=overrides)
+        self.io = rclpy.create_node("ik_node_test_io", context=ctx)
+        self.js_pub = self.io.create_publisher(JointState, "/joint_states", 10)
+        self.twist_pub = self.io.create_publisher(TwistStamped, "/coupled_ds/twist", 10)
+        self.target_pub = self.io.create_publisher(PoseStamped, "/coupled_ds/target", 10)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.description_pub = self.io.create_publisher(String, "/robot_description", latched)
+        self.commands, self.gripper, self.status, self.ee = [], [], [], []
+        self.io.create_subscription(Float64MultiArray, "/forward_velocity_controller/commands",
+                                    lambda m: self.commands.append((time.monotonic(), list(m.data))), 100)
+        self.io.create_subscription(Float64MultiArray, "/gripper_controller/commands",
+                                    lambda m: self.gripper.append(list(m.data)), 10)
+        self.io.create_subscription(String, "/ik_node/status", lambda m: self.status.append(m.data), 100)
+        self.io.create_subscription(PoseStamped, "/coupled_ds/ee_pose", self.ee.append, 100)
+        self.rearm = self.io.create_client(Trigger, "/ik_node/rearm")
+        # What the streaming timer sends (None = nothing); tests change these.
+        self.js: JointState | None = joint_state(Q0)
+        self.twist: TwistStamped | None = None
+        self.target: PoseStamped | None = None
+        self.last_twist_sent_s = None
+        self.io.create_timer(0.01, self._stream)
+        self.executor = SingleThreadedExecutor(context=ctx)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.io)
+
+    def _stream(self):
+        if self.js is not None:
+            self.js_pub.publish(self.js)
+        if self.twist is not None:
+            self.twist_pub.publish(self.twist)
+            self.last_twist_sent_s = time.monotonic()
+        if self.target is not None:
+            self.target_pub.publish(self.target)
+
+    def spin_until(self, predicate, timeout_s=5.0):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.005)
+            if predicate():
+                return True
+        return False
+
+    def spin_for(self, duration_s):
+        self.spin_until(lambda: False, duration_s)
+
+    def last_command(self):
+        return np.array(self.commands[-1][1]) if self.commands else None
+
+    def moving(self):
+        return self.commands and np.any(np.abs(self.commands[-1][1]) > 1e-6)
+
+    def stopped(self):
+        return self.commands and not np.any(self.commands[-1][1])
+
+    def close(self):
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self.io.destroy_node()
+
+
+@pytest.fixture
+def make(ros_context):
+    made = []
+
+    def factory(**params):
+        h = Harness(ros_context, **params)
+        made.append(h)
+        return h
+
+    yield factory
+    for h in made:
+        h.close()
+
+
+def reference_command(q, twist, **params):
+    """What the controller gives for one cycle from rest, with the node's default parameters."""
+    values = {s.name: s.default for s in PARAM_SPECS}
+    values["joint_accel_limit_rad_s2"] = FAST_RAMP
+    values.update(params)
+    kin = ArmKinematics.from_default()
+    return DlsIkController(kin, dls_config_from(values)).step(q, twist, 1.0 / values["rate_hz"])
+
+
+# ------------------------------------------------------------------------------------ motion
+
+
+def test_commands_equal_the_controller_output_for_the_same_input(make):
+    h = make()
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving)
+    h.spin_for(0.05)
+    expected = reference_command(Q0, TWIST)
+    np.testing.assert_allclose(h.last_command(), expected, atol=1e-12)
+    assert len(h.commands[-1][1]) == 6
+    assert h.status[-1] == "TRACKING"
+
+
+def test_joint_states_are_read_by_name_in_any_order(make):
+    h = make()
+    shuffled = ("wrist_2_joint", "elbow_joint", "shoulder_pan_joint", "wrist_3_joint", "shoulder_lift_joint",
+                "wrist_1_joint")
+    h.js = joint_state(Q0, names=shuffled)
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving)
+    h.spin_for(0.05)
+    np.testing.assert_allclose(h.last_command(), reference_command(Q0, TWIST), atol=1e-12)
+    p, q = ArmKinematics.from_default().fk(Q0)
+    pose = h.ee[-1].pose
+    np.testing.assert_allclose([pose.position.x, pose.position.y, pose.position.z], p, atol=1e-12)
+    np.testing.assert_allclose([pose.orientation.w, pose.orientation.x, pose.orientation.y,
+                                pose.orientation.z], q, atol=1e-12)
+    assert h.ee[-1].header.frame_id == "base_link"
+
+
+def _bad_joint_states():
+    missing = joint_state(Q0)
+    del missing.name[3], missing.position[3]
+    nan = joint_state(Q0)
+    nan.position[2] = math.nan
+    short = joint_state(Q0)
+    short.position = short.position[:-2]
+    duplicate = joint_state(Q0)
+    duplicate.name[1] = duplicate.name[0]
+    other_robot = joint_state(Q0)
+    other_robot.name = [f"ur_{n}" for n in other_robot.name]
+    return {"missing joint": missing, "NaN": nan, "wrong length": short, "duplicate name": duplicate,
+            "wrong names": other_robot}
+
+
+@pytest.mark.parametrize("case", list(_bad_joint_states()))
+def test_bad_joint_states_are_rejected_and_zeros_published(make, case):
+    h = make()
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving)
+    h.js = _bad_joint_states()[case]
+    assert h.spin_until(lambda: h.node.rejected_joint_states > 0 and h.stopped(), 2.0)
+    h.spin_for(0.1)
+    assert h.stopped() and h.status[-1] == "STALE_INPUT"
+    assert all(not any(c) for _, c in h.commands[-20:])
+
+
+def test_stale_twist_gives_zeros_within_one_timeout(make):
+    timeout_s = 0.1
+    h = make(command_timeout_s=timeout_s)
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving)
+    h.twist = None  # the DS stops publishing
+    last_sent_s = h.last_twist_sent_s
+    assert h.spin_until(h.stopped, 2.0)
+    first_zero_s = next(t for t, c in h.commands if t > last_sent_s and not any(c))
+    assert first_zero_s - last_sent_s <= timeout_s + 0.08  # + delivery latency on a busy machine
+    assert h.spin_until(lambda: h.status[-1] == "STALE_INPUT", 1.0)
+
+
+def test_stale_joint_states_give_zeros_within_one_timeout(make):
+    h = make(command_timeout_s=0.1)
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving)
+    h.js = None
+    t_stop = time.monotonic()
+    assert h.spin_until(h.stopped, 2.0)
+    assert time.monotonic() - t_stop <= 0.1 + 0.08
+    assert h.spin_until(lambda: h.status[-1] == "STALE_INPUT", 1.0)
+
+
+def test_non_finite_twist_or_wrong_frame_gives_zeros(make):
+    h = make()
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving)
+    h.twist = twist_msg(np.array([0.1, math.inf, 0, 0, 0, 0]))
+    assert h.spin_until(h.stopped, 1.0)
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving, 1.0)
+    h.twist = twist_msg(TWIST, frame="world")
+    assert h.spin_until(h.stopped, 1.0)
+    assert h.node.rejected_twists > 0
+
+
+def test_shutdown_publishes_zeros(make):
+    h = make()
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving)
+    h.executor.remove_node(h.node)  # as after Ctrl-C: no more timer cycles, only on_shutdown
+    n_before = len(h.commands)
+    h.node.on_shutdown()
+    assert h.spin_until(lambda: len(h.commands) >= n_before + 5, 2.0)
+    h.spin_for(0.1)  # commands already in flight before the shutdown arrive first
+    assert all(not any(c) for _, c in h.commands[-5:])
+
+
+def test_destroying_the_node_publishes_zeros_too(make):
+    h = make()
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving)
+    h.executor.remove_node(h.node)
+    n_before = len(h.commands)
+    h.node.destroy_node()
+    assert h.spin_until(lambda: len(h.commands) > n_before and not any(h.commands[-1][1]), 2.0)
+    h.spin_for(0.1)
+    assert not any(h.commands[-1][1])
+
+
+def test_acceleration_limit_ramps_the_command(make):
+    h = make(joint_accel_limit_rad_s2=5.0)
+    h.twist = twist_msg(5 * TWIST)
+    assert h.spin_until(h.moving)
+    steps = np.diff(np.array([c for _, c in h.commands]), axis=0)
+    assert np.max(np.abs(steps)) <= 5.0 * 0.002 + 1e-12
+
+
+# ------------------------------------------------------------------------------------- grasp
+
+
+def _converge(h):
+    p, q = ArmKinematics.from_default().fk(Q0)
+    h.target = target_msg(p, q)
+    h.twist = twist_msg(np.zeros(6))
+
+
+def test_converging_closes_the_gripper_exactly_once_and_holds_still(make):
+    h = make(grasp_dwell_s=0.05)
+    _converge(h)
+    assert h.spin_until(lambda: h.gripper, 3.0)
+    assert h.gripper == [[ROBOTIQ_2F85_CLOSED_RAD]]
+    assert "CONVERGED" in h.status
+    h.twist = twist_msg(TWIST)  # the DS keeps asking for motion: ignored once grasped
+    h.spin_for(0.3)
+    assert h.gripper == [[ROBOTIQ_2F85_CLOSED_RAD]]
+    assert h.node.gripper_close_requests == 1
+    assert h.status[-1] == "GRASPED"
+    assert all(not any(c) for _, c in h.commands[-50:])
+
+
+def test_rearm_service_opens_and_allows_one_more_close(make):
+    h = make(grasp_dwell_s=0.05)
+    _converge(h)
+    assert h.spin_until(lambda: h.status and h.status[-1] == "GRASPED", 3.0)
+    assert h.rearm.wait_for_service(timeout_sec=2.0)
+    future = h.rearm.call_async(Trigger.Request())
+    assert h.spin_until(future.done, 3.0)
+    assert future.result().success, future.result().message
+    assert "GRASPED" in future.result().message
+    assert h.gripper[1] == [0.0]  # open command
+    # Move the target away: tracking resumes, nothing closes.
+    p, q = ArmKinematics.from_default().fk(Q0)
+    h.target = target_msg(p + np.array([0.1, 0.0, 0.0]), q)
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(lambda: h.moving() and h.status[-1] == "TRACKING", 2.0)
+    assert len(h.gripper) == 2
+    # Back on the target: exactly one more close.
+    _converge(h)
+    assert h.spin_until(lambda: len(h.gripper) == 3, 3.0)
+    h.spin_for(0.2)
+    assert h.gripper[2:] == [[ROBOTIQ_2F85_CLOSED_RAD]]
+
+
+def test_a_failed_gripper_backend_is_a_fault_with_zeros(make):
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    h = make(grasp_dwell_s=0.05, gripper_backend="socket", gripper_port=port, gripper_timeout_s=0.5)
+    _converge(h)
+    assert h.spin_until(lambda: h.status and h.status[-1] == "FAULT", 5.0)
+    assert "GRASPING" in h.status
+    assert "connection refused" in h.node._fault_reason
+    h.twist = twist_msg(TWIST)
+    h.spin_for(0.1)
+    assert h.status[-1] == "FAULT" and h.stopped()
+
+
+def test_gripper_backend_none_still_reaches_grasped(make):
+    h = make(grasp_dwell_s=0.05, gripper_backend="none")
+    _converge(h)
+    assert h.spin_until(lambda: h.status and h.status[-1] == "GRASPED", 3.0)
+    assert h.gripper == []
+
+
+# -------------------------------------------------------------------------------- parameters
+
+
+def test_invalid_parameters_are_refused_with_the_reason_and_old_values_kept(make):
+    h = make()
+    node = h.node
+    for name, value, reason in [
+        ("joint_speed_limit_rad_s", 4.0, ""),
+        ("command_timeout_s", -1.0, ""),
+        ("tip_frame", "no_such_frame", "frame 'no_such_frame' not in the model"),
+        ("tcp_offset_quat_wxyz", [0.0, 0.0, 0.0, 0.0], "non-zero quaternion"),
+        ("tcp_offset_xyz", [0.0, 0.15], "3 values"),
+        ("gripper_backend", "carrier_pigeon", "not one of"),
+        ("robot_description", "<robot name='broken'>", "not a loadable URDF"),
+    ]:
+        old = node.params[name]
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful, name
+        assert result.reason and reason in result.reason, (name, result.reason)
+        assert node.params[name] == old
+    assert node.set_parameters([Parameter("joint_speed_limit_rad_s", value=1.0)])[0].successful
+    assert node.controller.config.joint_speed_limit_rad_s == 1.0
+
+
+def test_speed_limit_parameter_change_takes_effect(make):
+    h = make()
+    assert h.node.set_parameters([Parameter("joint_speed_limit_rad_s", value=0.05)])[0].successful
+    h.twist = twist_msg(10 * TWIST)
+    assert h.spin_until(h.moving)
+    h.spin_for(0.05)
+    assert np.max(np.abs(h.last_command())) == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize("arm", ["ur10", "ur5"])
+def test_robot_description_parameter_overrides_the_model(make, arm):
+    xml = example_robot_data_urdf(arm).read_text()
+    h = make(robot_description=xml)
+    assert h.node.model_origin == "parameter robot_description"
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(lambda: h.moving() and h.ee, 5.0)
+    h.spin_for(0.05)
+    kin = ArmKinematics.from_example_robot_data(arm)
+    p, _ = kin.fk(Q0)
+    pose = h.ee[-1].pose.position
+    np.testing.assert_allclose([pose.x, pose.y, pose.z], p, atol=1e-12)
+    expected = DlsIkController(kin, h.node.controller.config).step(Q0, TWIST, 0.002)
+    np.testing.assert_allclose(h.last_command(), expected, atol=1e-12)
+
+
+def test_robot_description_topic_replaces_the_model_and_bad_ones_are_ignored(make):
+    h = make()
+    h.description_pub.publish(String(data="<robot name='broken'><link"))
+    h.spin_for(0.2)
+    assert h.node.model_origin.endswith("ur5e.urdf")
+    h.description_pub.publish(String(data=example_robot_data_urdf("ur10").read_text()))
+    assert h.spin_until(lambda: h.node.model_origin == "topic /robot_description", 3.0)
+    p, _ = ArmKinematics.from_example_robot_data("ur10").fk(Q0)
+
+    def ee_is_ur10():
+        pose = h.ee[-1].pose.position if h.ee else None
+        return pose is not None and np.allclose([pose.x, pose.y, pose.z], p, atol=1e-12)
+
+    assert h.spin_until(ee_is_ur10, 2.0)
+
+
+def test_config_yaml_holds_every_parameter_with_its_default():
+    data = yaml.safe_load(config_file("ik_node.yaml").read_text())["ik_node"]["ros__parameters"]
+    defaults = {s.name: s.default for s in PARAM_SPECS}
+    assert set(data) == set(defaults)
+    for name, default in defaults.items():
+        assert data[name] == pytest.approx(default) if isinstance(default, float) else data[name] == default, name
+        assert type(data[name]) is type(default), name
+
+
+def test_an_internal_error_in_the_cycle_is_a_fault_with_zeros(make):
+    h = make()
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving)
+
+    def broken(*args):
+        raise RuntimeError("injected")
+
+    h.node.controller.step = broken
+    assert h.spin_until(lambda: h.status[-1] == "FAULT" and h.stopped(), 2.0)
+    assert "injected" in h.node._fault_reason
+
+
+def test_commands_keep_coming_with_use_sim_time_and_no_clock(make):
+    """The command loop runs on the steady clock, so a missing /clock cannot freeze a moving arm."""
+    h = make(use_sim_time=True)
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving, 3.0)
+    h.twist = None
+    assert h.spin_until(h.stopped, 2.0)
+
+
+def test_sigint_to_the_executable_publishes_zeros_before_exit(ros_context):
+    """`python -m coupled_ds_ros.ik_node` as a process: Ctrl-C leaves zeros as the last command."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    io = rclpy.create_node("ik_node_sigint_io", context=ros_context)
+    commands = []
+    io.create_subscription(Float64MultiArray, "/forward_velocity_controller/commands",
+                           lambda m: commands.append(list(m.data)), 100)
+    js_pub = io.create_publisher(JointState, "/joint_states", 10)
+    twist_pub = io.create_publisher(TwistStamped, "/coupled_ds/twist", 10)
+    io.create_timer(0.01, lambda: (js_pub.publish(joint_state(Q0)), twist_pub.publish(twist_msg(TWIST))))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(io)
+    proc = subprocess.Popen([sys.executable, "-m", "coupled_ds_ros.ik_node"], env=dict(os.environ),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and not (commands and any(commands[-1])):
+            executor.spin_once(timeout_sec=0.01)
+        assert commands and any(commands[-1]), "the process never commanded motion"
+        proc.send_signal(signal.SIGINT)
+        while time.monotonic() < deadline and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.01)
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+        assert proc.wait(timeout=5.0) == 0
+        assert not any(commands[-1])
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        output = proc.communicate(timeout=5.0)[0].decode()
+        executor.shutdown(timeout_sec=1.0)
+        io.destroy_node()
+    assert "Traceback" not in output, output
