@@ -1,0 +1,130 @@
+"""The ament layout a ROS user relies on, and the executables as separate processes on loopback DDS."""
+
+import ast
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from ament_index_python.packages import get_package_prefix, get_package_share_directory, get_resource
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray, String
+
+from coupled_ds_ros.ros_utils import command_qos, sensor_qos
+
+PACKAGE = "coupled_ds_ros"
+EXECUTABLES = ("target_node", "ds_node", "ik_node", "fake_vicon", "ur5e_sim", "grasp_sim", "coupled-ds")
+CHECKOUT = Path(__file__).resolve().parent.parent
+SOURCES = ("package.xml", "setup.py", "setup.cfg", "resource", "coupled_ds_ros", "config", "launch", "urdf")
+
+
+def test_package_is_registered_in_the_ament_index_with_its_shared_files():
+    _, share_path = get_resource("packages", PACKAGE)
+    assert share_path
+    share = Path(get_package_share_directory(PACKAGE))
+    for rel in ("package.xml", "config/default_demo.csv", "config/ds_node.yaml", "urdf/ur5e.urdf",
+                "launch/grasp.launch.py"):  # fmt: skip
+        assert (share / rel).is_file(), rel
+
+
+def test_every_executable_is_where_ros2_run_looks_for_it():
+    lib = Path(get_package_prefix(PACKAGE)) / "lib" / PACKAGE
+    for exe in EXECUTABLES:
+        path = lib / exe
+        assert path.is_file() and os.access(path, os.X_OK), path
+    out = subprocess.run([str(lib / "coupled-ds"), "--help"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "rollout" in out.stdout
+
+
+def test_launch_file_names_existing_executables_and_parameter_files():
+    source = (CHECKOUT / "launch" / "grasp.launch.py").read_text()
+    tree = ast.parse(source)
+    names = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
+             and getattr(n.func, "id", "") == "node" and n.args}  # fmt: skip
+    assert names == {"target_node", "ds_node", "ik_node", "fake_vicon", "ur5e_sim"}
+    for name in names:
+        assert (CHECKOUT / "config" / f"{name}.yaml").is_file()
+
+
+@pytest.mark.skipif(shutil.which("colcon", path=str(Path(sys.executable).parent)) is None,
+                    reason="colcon is not installed in this environment")  # fmt: skip
+def test_colcon_build_installs_executables_and_the_ament_index_entry(tmp_path):
+    src = tmp_path / "src" / PACKAGE
+    src.mkdir(parents=True)
+    for name in SOURCES:
+        item = CHECKOUT / name
+        if item.is_dir():
+            shutil.copytree(item, src / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(item, src / name)
+    colcon = Path(sys.executable).parent / "colcon"
+    env = {**os.environ, "COLCON_HOME": str(tmp_path / "colcon_home")}
+    result = subprocess.run(
+        [str(colcon), "--log-base", str(tmp_path / "log"), "build", "--base-paths", str(tmp_path / "src"),
+         "--build-base", str(tmp_path / "build"), "--install-base", str(tmp_path / "install")],
+        capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    install = tmp_path / "install" / PACKAGE
+    for exe in EXECUTABLES:
+        assert (install / "lib" / PACKAGE / exe).is_file(), exe
+    assert (install / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE).is_file()
+    assert (install / "share" / PACKAGE / "config" / "default_demo.csv").is_file()
+    assert (install / "share" / PACKAGE / "urdf" / "ur5e.urdf").is_file()
+
+
+def test_separate_processes_complete_a_grasp_and_stop_with_zeros(ros_context, tmp_path):
+    lib = Path(get_package_prefix(PACKAGE)) / "lib" / PACKAGE
+    share = Path(get_package_share_directory(PACKAGE))
+    env = {**os.environ, "ROS_LOG_DIR": str(tmp_path / "log"), "PYTHONUNBUFFERED": "1"}
+    procs = {}
+    for exe in ("ur5e_sim", "ik_node", "ds_node", "target_node", "fake_vicon"):
+        log = (tmp_path / f"{exe}.log").open("w")
+        procs[exe] = subprocess.Popen(
+            [str(lib / exe), "--ros-args", "--params-file", str(share / "config" / f"{exe}.yaml")],
+            stdout=log, stderr=subprocess.STDOUT, env=env,
+        )
+    probe = Node("multiprocess_probe", context=ros_context)
+    status, commands = [], []
+    probe.create_subscription(String, "/ik_node/status", lambda m: status.append(m.data), 10)
+    probe.create_subscription(Float64MultiArray, "/forward_velocity_controller/commands",
+                              lambda m: commands.append(list(m.data)), command_qos(100))  # fmt: skip
+    gripper = []
+    probe.create_subscription(Float64MultiArray, "/gripper_controller/commands",
+                              lambda m: gripper.append(list(m.data)), sensor_qos())  # fmt: skip
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(probe)
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and not (status and status[-1] == "GRASPED"):
+            ex.spin_once(timeout_sec=0.05)
+            for exe, p in procs.items():
+                assert p.poll() is None, f"{exe} exited: {(tmp_path / f'{exe}.log').read_text()[-2000:]}"
+        assert status and status[-1] == "GRASPED", f"last ik_node status: {status[-1:] or 'none'}"
+        assert any(abs(c[0] - 0.7929) < 1e-6 for c in gripper if c)
+        assert max(max(abs(v) for v in c) for c in commands if c) <= 1.5 + 1e-9  # the IK speed bound
+        # Stop the IK node while the DS still runs: its last word must be zeros.
+        procs["ik_node"].send_signal(signal.SIGINT)
+        assert procs["ik_node"].wait(timeout=15) == 0
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert commands[-1] == [0.0] * 6
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p in procs.values():
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        ex.shutdown()
+        probe.destroy_node()
+    for exe in ("ds_node", "target_node", "fake_vicon", "ur5e_sim"):
+        assert procs[exe].returncode == 0, f"{exe}: exit {procs[exe].returncode}"
