@@ -204,7 +204,7 @@ class FitSettings:
     """
 
     iterations: int = 150
-    beta: float = 0.7
+    beta: float = 0.5
     beta_q: float = 0.9
     margin: float = 0.9
     tol_position: float = 2e-4
