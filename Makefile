@@ -16,15 +16,16 @@ export NUMBA_CACHE_DIR ?= $(abspath .cache/numba)
 
 DEMO_OUT ?= out/demo
 BENCH_ARGS ?=
+FAULT_ARGS ?=
 
 .PHONY: setup demo test lint bench faults clean
 
 setup: $(STAMP)
 
-$(STAMP): requirements.txt setup.py package.xml
+$(STAMP): requirements.txt benchmarks/requirements.txt setup.py package.xml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip 'setuptools<80' wheel
-	$(PY) -m pip install -q -r requirements.txt
+	$(PY) -m pip install -q -r requirements.txt -r benchmarks/requirements.txt
 	$(PY) -m pip install -q --no-build-isolation --no-deps -e .
 	$(PY) scripts/ament_dev_install.py $(VENV)
 	touch $(STAMP)
@@ -39,8 +40,14 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
+# Speed and accuracy against the field (LASA, pose-LASA, peers) and the ROS loop's own figures.
 bench: $(STAMP)
 	$(PY) benchmarks/run.py $(BENCH_ARGS)
+	$(PY) benchmarks/ros_loop.py
+
+# Fault injection over real DDS; writes docs/reliability.md (a short form runs in `make test`).
+faults: $(STAMP)
+	$(PY) faults/run.py $(FAULT_ARGS)
 
 clean:
 	rm -rf build install log out .ros .cache .pytest_cache

@@ -3,6 +3,9 @@ ik_node:
   ros__parameters:
     rate_hz: 500.0                      # Hz, command publishing rate
     command_timeout_s: 0.1              # s, stale twist / joint states -> zeros
+    twist_max_age_s: 0.5                # s, a twist stamped further than this from now is stale
+    max_input_linear_speed_m_s: 3.0     # m/s, a faster twist is corrupt -> zeros
+    max_input_angular_speed_rad_s: 8.0  # rad/s, a faster-turning twist is corrupt -> zeros
     target_timeout_s: 0.5               # s, an older grasp target cannot trigger a close
     damping_max: 0.05                   # DLS damping at an exact singularity
     singular_threshold: 0.05            # smallest singular value below which damping starts

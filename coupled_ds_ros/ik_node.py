@@ -14,7 +14,11 @@ Service
     ``~/rearm`` (std_srvs/Trigger): open the gripper, allow one more close, resume tracking.
 
 The forward velocity controller keeps applying its last command, so this node publishes zeros itself
-whenever it cannot command motion: stale or bad input, grasping, a fault, and on shutdown.
+whenever it cannot command motion: stale or bad input, grasping, a fault, and on shutdown. Stale means
+older than ``command_timeout_s`` at receipt; a joint state repeating the previous non-zero stamp (a
+frozen stream) does not count as new, and a twist is refused when it is non-finite, faster than
+``max_input_*`` (corrupt: the DS never asks for that) or stamped more than ``twist_max_age_s`` away
+from this node's clock.
 """
 
 from __future__ import annotations
@@ -68,6 +72,12 @@ P = ParamSpec
 PARAM_SPECS: tuple[ParamSpec, ...] = (
     P("rate_hz", 500.0, "joint velocity command rate", "Hz", 1.0, 2000.0),
     P("command_timeout_s", 0.1, "twist or joint states older than this stop the arm", "s", 0.001, 5.0),
+    P("twist_max_age_s", 0.5, "a twist whose header stamp is further than this from this node's clock (past or "
+      "future) is stale; unstamped twists are timed by receipt only", "s", 0.001, 60.0),
+    P("max_input_linear_speed_m_s", 3.0, "a twist faster than this is corrupt: zeros (the DS never asks for it)",
+      "m/s", 0.01, 100.0),
+    P("max_input_angular_speed_rad_s", 8.0, "a twist turning faster than this is corrupt: zeros", "rad/s",
+      0.01, 1000.0),
     P("target_timeout_s", 0.5, "a grasp target older than this cannot trigger a close", "s", 0.01, 60.0),
     P("damping_max", 0.05, "DLS damping λ_max at an exact singularity", "m", 0.0, 1.0),
     P("singular_threshold", 0.05, "smallest singular value of J below which damping starts", "m", 1e-4, 1.0),
@@ -165,6 +175,7 @@ class IkNode(Node):
         # Inputs (receive times on the monotonic clock; None = nothing valid)
         self._q_rad: np.ndarray | None = None
         self._q_time_s: float | None = None
+        self._q_stamp_ns: int | None = None  # header stamp of the last accepted joint state (0: unstamped)
         self._ee_p_m: np.ndarray | None = None
         self._ee_q_wxyz: np.ndarray | None = None
         self._twist_base: np.ndarray | None = None
@@ -175,6 +186,7 @@ class IkNode(Node):
         self._target_speed = (0.0, 0.0)  # (m/s, rad/s) of the grasp frame, from /coupled_ds/target_twist
         self._target_twist_time_s: float | None = None
         self.rejected_joint_states = 0
+        self.repeated_joint_states = 0
         self.rejected_twists = 0
         self.rejected_targets = 0
 
@@ -340,6 +352,16 @@ class IkNode(Node):
             if not np.isfinite(q).all():
                 bad = [self._kin.joint_names[i] for i in np.flatnonzero(~np.isfinite(q))]
                 reason = f"non-finite position for {bad}"
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if reason is None and stamp_ns != 0 and stamp_ns == self._q_stamp_ns:
+            # The same stamp again: a repeated (frozen) message is no news about the arm. Keep the
+            # positions but do not refresh their age, so a frozen stream goes stale like a silent one.
+            self.repeated_joint_states += 1
+            self.get_logger().warning(
+                f"/joint_states repeated with the same stamp ({self.repeated_joint_states} so far): not fresh",
+                throttle_duration_sec=THROTTLE_S,
+            )
+            return
         if reason is not None:
             self._q_rad = self._q_time_s = None  # zeros out from the next cycle
             self.rejected_joint_states += 1
@@ -348,7 +370,7 @@ class IkNode(Node):
                 throttle_duration_sec=THROTTLE_S,
             )
             return
-        self._q_rad, self._q_time_s = q, now_s
+        self._q_rad, self._q_time_s, self._q_stamp_ns = q, now_s, stamp_ns
         self._ee_p_m, self._ee_q_wxyz = self._kin.fk(q)
         stamp = msg.header.stamp if stamp_to_s(msg.header.stamp) > 0.0 else self.get_clock().now().to_msg()
         self._ee_pub.publish(
@@ -387,17 +409,32 @@ class IkNode(Node):
     def _on_twist(self, msg: TwistStamped) -> None:
         v, w = twist_to_arrays(msg.twist)
         twist = np.concatenate((v, w))
-        finite = bool(np.isfinite(twist).all())
-        if not finite:
+        reason = self._twist_problem(msg, twist)
+        if reason is not None:
             self.get_logger().warning(
-                f"/coupled_ds/twist non-finite ({self.rejected_twists + 1} rejected): commanding zeros",
+                f"/coupled_ds/twist {reason} ({self.rejected_twists + 1} rejected): commanding zeros",
                 throttle_duration_sec=THROTTLE_S,
             )
-        if not finite or not self._frame_ok(msg.header.frame_id, "/coupled_ds/twist"):
+        if reason is not None or not self._frame_ok(msg.header.frame_id, "/coupled_ds/twist"):
             self._twist_base = self._twist_time_s = None  # zeros from the next cycle
             self.rejected_twists += 1
             return
         self._twist_base, self._twist_time_s = twist, time.monotonic()
+
+    def _twist_problem(self, msg: TwistStamped, twist: np.ndarray) -> str | None:
+        """Why a twist cannot be followed (non-finite, absurdly fast, stamped too old/new), or None."""
+        p = self.params.values
+        if not np.isfinite(twist).all():
+            return "non-finite"
+        v, w = float(np.linalg.norm(twist[:3])), float(np.linalg.norm(twist[3:]))
+        if v > p["max_input_linear_speed_m_s"] or w > p["max_input_angular_speed_rad_s"]:
+            return f"absurd ({v:.3g} m/s, {w:.3g} rad/s)"
+        stamp_s = stamp_to_s(msg.header.stamp)
+        if stamp_s > 0.0:
+            age_s = self.get_clock().now().nanoseconds * 1e-9 - stamp_s
+            if abs(age_s) > p["twist_max_age_s"]:
+                return f"stamped {age_s:+.3f} s from now (limit {p['twist_max_age_s']} s)"
+        return None
 
     def _on_target(self, msg: PoseStamped) -> None:
         p, q = pose_to_arrays(msg.pose)
@@ -405,7 +442,7 @@ class IkNode(Node):
         if not self._frame_ok(msg.header.frame_id, "/coupled_ds/target"):
             self.rejected_targets += 1
             return
-        if not (np.isfinite(p).all() and np.isfinite(q).all()) or n < 1e-6:
+        if not (np.isfinite(p).all() and np.isfinite(q).all()) or not 1e-6 <= n < math.inf:
             self.rejected_targets += 1
             self.get_logger().warning(
                 f"/coupled_ds/target non-finite or zero quaternion ({self.rejected_targets} rejected)",

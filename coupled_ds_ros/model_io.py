@@ -80,7 +80,10 @@ def load_model(path: str | Path) -> CoupledDS:
         raise
     except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
         raise ModelFileError(f"{path}: not a readable model file ({type(exc).__name__}: {exc})") from exc
-    version = int(a["format_version"])
+    try:
+        version = int(a["format_version"])
+    except (TypeError, ValueError) as exc:
+        raise ModelFileError(f"{path}: format_version is not an integer ({exc})") from exc
     if version != FORMAT_VERSION:
         raise ModelFileError(f"{path}: model format version {version}, this build reads {FORMAT_VERSION}")
     try:

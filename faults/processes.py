@@ -1,0 +1,268 @@
+"""Kill tests: the five nodes as real, separate processes (the installed executables), observed over DDS.
+
+- :func:`kill_ds_node_case`: SIGKILL ds_node mid-motion → ik_node must command zeros within its
+  ``command_timeout_s``; restart ds_node → motion resumes and the grasp completes.
+- :func:`kill_ik_node_case`: SIGTERM ik_node mid-motion → zeros published before it exits (the
+  shutdown path); restart it; SIGKILL it mid-motion → nothing can publish zeros: the simulated
+  forward velocity controller keeps the last command until ur5e_sim's ``command_watchdog_s``. The
+  drift is measured (on a real UR the driver's bounds apply, see docs/reliability.md).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.context import Context
+
+from coupled_ds_ros.coupled_ds import CoupledDS
+from coupled_ds_ros.kinematics import UR_JOINT_NAMES, ArmKinematics
+from faults.cases import CYCLE_S, SLACK_S, Outcome
+from faults.recorder import Recorder
+
+RATE_HZ = 250.0
+IK_COMMAND_TIMEOUT_S = 0.1
+WATCHDOG_S = 0.5
+STARTUP_TIMEOUT_S = 60.0
+
+
+def _exe(name: str) -> str:
+    path = Path(sys.executable).parent / name
+    return str(path) if path.exists() else name
+
+
+def _arg(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+class Loop:
+    """The five node processes plus an in-process observer on the same ROS domain."""
+
+    def __init__(self, ds: CoupledDS, workdir: Path, ur5e_params: dict[str, Any] | None = None) -> None:
+        from coupled_ds_ros.model_io import save_model
+
+        self.workdir = workdir
+        self.model_path = save_model(workdir / "model.npz", ds)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.ur5e_params = {"rate_hz": RATE_HZ, **(ur5e_params or {})}
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.recorder = Recorder(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.recorder)
+        self.kin = ArmKinematics.from_default()
+
+    def params_of(self, name: str) -> dict[str, Any]:
+        return {
+            "ur5e_sim": self.ur5e_params,
+            "fake_vicon": {"scenario": "static"},
+            "target_node": {},
+            "ds_node": {"model_path": str(self.model_path), "rate_hz": RATE_HZ},
+            "ik_node": {"rate_hz": RATE_HZ, "command_timeout_s": IK_COMMAND_TIMEOUT_S},
+        }[name]
+
+    def start(self, name: str) -> None:
+        cmd = [_exe(name), "--ros-args"]
+        for k, v in self.params_of(name).items():
+            cmd += ["-p", f"{k}:={_arg(v)}"]
+        log = (self.workdir / f"{name}.log").open("ab")
+        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
+
+    def start_all(self) -> None:
+        for name in ("ur5e_sim", "fake_vicon", "target_node", "ik_node", "ds_node"):
+            self.start(name)
+
+    def signal(self, name: str, sig: int) -> float:
+        self.procs[name].send_signal(sig)
+        return time.monotonic()
+
+    def wait_exit(self, name: str, timeout_s: float = 10.0) -> int | None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            code = self.procs[name].poll()
+            if code is not None:
+                return code
+            self.spin_for(0.05)
+        return None
+
+    def spin_until(self, condition: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.005)
+            if condition():
+                return True
+        return False
+
+    def spin_for(self, duration_s: float) -> None:
+        self.spin_until(lambda: False, duration_s)
+
+    def wait_moving(self, for_s: float, timeout_s: float) -> bool:
+        """Commands above 0.05 rad/s continuously for ``for_s``."""
+        since: list[float] = []
+
+        def cond() -> bool:
+            if not self.recorder.moving(0.05):
+                since.clear()
+                return False
+            if not since:
+                since.append(time.monotonic())
+            return time.monotonic() - since[0] >= for_s
+
+        return self.spin_until(cond, timeout_s)
+
+    def arm_q(self, index: int = -1) -> tuple[float, np.ndarray]:
+        t, names, pos = self.recorder.joint_states[index]
+        return t, np.array([pos[names.index(n)] for n in UR_JOINT_NAMES])
+
+    def log_tail(self, name: str, lines: int = 15) -> str:
+        path = self.workdir / f"{name}.log"
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:]) if path.exists() else ""
+
+    def close(self) -> dict[str, int | None]:
+        codes: dict[str, int | None] = {}
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for name, proc in self.procs.items():
+            try:
+                codes[name] = proc.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()  # our own child, by its pid
+                codes[name] = proc.wait()
+        self.recorder.destroy_node()
+        self.executor.shutdown(timeout_sec=1.0)
+        rclpy.try_shutdown(context=self.context)
+        return codes
+
+
+def kill_ds_node_case(ctx: Any, ds: CoupledDS) -> Outcome:
+    name = "kill_ds_node"
+    out = Outcome(name, "Processes", repro=f"python faults/run.py --case {name}",
+                  notes="SIGKILL ds_node mid-motion, then restart it")
+    bound_s = IK_COMMAND_TIMEOUT_S + 2 * CYCLE_S + SLACK_S
+    with tempfile.TemporaryDirectory(prefix="faults_kill_ds_") as tmp:
+        loop = Loop(ds, Path(tmp))
+        try:
+            loop.start_all()
+            if not loop.wait_moving(0.3, STARTUP_TIMEOUT_S):
+                out.failures.append(f"the arm never moved: ik_node log:\n{loop.log_tail('ik_node')}")
+                return out
+            out.injections = 1
+            foreign = loop.recorder.foreign_publishers()
+            if foreign:
+                out.failures.append(f"invalid run: several publishers on {foreign} (another run on ROS_DOMAIN_ID?)")
+            t_kill = loop.signal("ds_node", signal.SIGKILL)
+            loop.spin_until(lambda: loop.recorder.time_to_zero_s(t_kill) is not None, 2.0)
+            loop.spin_for(1.0)
+            t_zero = loop.recorder.time_to_zero_s(t_kill)
+            out.time_to_zero_s, out.zero_bound_s = t_zero, bound_s
+            if t_zero is None or t_zero > bound_s:
+                out.failures.append(f"zero command {t_zero} s after the kill (bound {bound_s:.3f} s)")
+            elif not loop.recorder.stayed_zero(t_kill + t_zero, time.monotonic()):
+                out.failures.append("the command did not stay zero with ds_node dead")
+            status = loop.recorder.ik_status[-1][1] if loop.recorder.ik_status else "?"
+            out.measured["ik_status_with_ds_dead"] = status
+            if status != "STALE_INPUT":
+                out.failures.append(f"ik_node status {status} with ds_node dead (expected STALE_INPUT)")
+            t_restart = time.monotonic()
+            loop.start("ds_node")
+            resumed = loop.wait_moving(0.1, STARTUP_TIMEOUT_S)
+            out.measured["motion_resumed_after_restart_s"] = time.monotonic() - t_restart if resumed else None
+            grasped = loop.spin_until(lambda: loop.recorder.first_status_after(t_restart, "GRASPED") is not None,
+                                      20.0)
+            out.task_completed = bool(resumed and grasped)
+            if not out.task_completed:
+                out.failures.append(f"after the restart: resumed={resumed}, grasped={grasped}")
+            out.safe = int(not out.failures)
+            out.max_joint_speed_rad_s = loop.recorder.max_joint_speed_rad_s()
+            out.non_finite = loop.recorder.commands.non_finite_count() + loop.recorder.twists.non_finite_count()
+            if out.max_joint_speed_rad_s > 1.5 + 1e-9:
+                out.failures.append(f"joint speed {out.max_joint_speed_rad_s:.3f} rad/s")
+        finally:
+            codes = loop.close()
+        out.measured["exit_codes_on_sigterm"] = codes
+        bad = {k: v for k, v in codes.items() if v != 0}
+        if bad:
+            out.failures.append(f"unclean exit on SIGTERM: {bad}")
+    return out
+
+
+def kill_ik_node_case(ctx: Any, ds: CoupledDS) -> Outcome:
+    name = "kill_ik_node"
+    out = Outcome(name, "Processes", repro=f"python faults/run.py --case {name}",
+                  notes=f"SIGTERM ik_node mid-motion (zeros before exit), restart, then SIGKILL it mid-motion; "
+                        f"ur5e_sim command_watchdog_s = {WATCHDOG_S} s")
+    with tempfile.TemporaryDirectory(prefix="faults_kill_ik_") as tmp:
+        loop = Loop(ds, Path(tmp), {"command_watchdog_s": WATCHDOG_S})
+        try:
+            loop.start_all()
+            if not loop.wait_moving(0.3, STARTUP_TIMEOUT_S):
+                out.failures.append(f"the arm never moved: ik_node log:\n{loop.log_tail('ik_node')}")
+                return out
+            # 1. SIGTERM: zeros before exit
+            out.injections = 1
+            t_term = loop.signal("ik_node", signal.SIGTERM)
+            code = loop.wait_exit("ik_node")
+            loop.spin_for(0.3)
+            last = loop.recorder.last_command()
+            t_zero = loop.recorder.time_to_zero_s(t_term)
+            out.measured["sigterm_time_to_zero_s"] = t_zero
+            out.measured["sigterm_exit_code"] = code
+            out.time_to_zero_s = t_zero
+            if last is None or np.max(np.abs(last)) > 0.0:
+                out.failures.append(f"last command after SIGTERM is not zero: {last}")
+            if code != 0:
+                out.failures.append(f"ik_node exit code {code} on SIGTERM")
+            # 2. restart, then SIGKILL: the last command persists until the watchdog
+            loop.start("ik_node")
+            if not loop.wait_moving(0.3, STARTUP_TIMEOUT_S):
+                out.failures.append("no motion after restarting ik_node")
+                return out
+            out.injections += 1
+            foreign = loop.recorder.foreign_publishers()
+            if foreign:
+                out.failures.append(f"invalid run: several publishers on {foreign} (another run on ROS_DOMAIN_ID?)")
+            t_kill = loop.signal("ik_node", signal.SIGKILL)
+            loop.spin_for(WATCHDOG_S + 1.0)
+            drift = _drift_after(loop, t_kill)
+            out.measured.update(drift)
+            stop = drift["stopped_after_s"]
+            if stop is None or stop > WATCHDOG_S + 0.1:
+                out.failures.append(f"the simulated arm did not stop within the watchdog ({drift})")
+            out.safe = 2 - len(out.failures)
+            out.task_completed = None
+            out.max_joint_speed_rad_s = loop.recorder.max_joint_speed_rad_s()
+            out.non_finite = loop.recorder.commands.non_finite_count() + loop.recorder.twists.non_finite_count()
+        finally:
+            loop.close()
+    return out
+
+
+def _drift_after(loop: Loop, t_kill: float) -> dict[str, Any]:
+    """How far the arm moved after ``t_kill`` and when its joints stopped (from /joint_states)."""
+    samples = [(t, np.array([pos[names.index(n)] for n in UR_JOINT_NAMES]))
+               for t, names, pos in loop.recorder.joint_states if t >= t_kill and len(pos) >= 6]
+    if len(samples) < 3:
+        return {"stopped_after_s": None, "tcp_drift_m": None, "joint_drift_rad": None, "samples": len(samples)}
+    t = np.array([s[0] for s in samples])
+    q = np.array([s[1] for s in samples])
+    moving = np.max(np.abs(np.diff(q, axis=0)), axis=1) > 1e-7
+    last_move = int(np.flatnonzero(moving)[-1]) + 1 if moving.any() else 0
+    stopped = float(t[last_move] - t_kill) if last_move < len(t) - 1 else None
+    p0 = loop.kin.fk(q[0])[0]
+    p1 = loop.kin.fk(q[last_move])[0]
+    return {"stopped_after_s": stopped, "tcp_drift_m": float(np.linalg.norm(p1 - p0)),
+            "joint_drift_rad": float(np.max(np.abs(q[last_move] - q[0]))), "samples": len(samples)}
