@@ -16,3 +16,8 @@ ds_node:
     converged_position_m: 0.005               # status CONVERGED within this distance of the grasp [m]
     converged_orientation_rad: 0.05           # status CONVERGED within this angle of the grasp [rad]
     publish_unstamped: false                  # publish geometry_msgs/Twist instead of TwistStamped
+    markers_rate_hz: 5.0                      # RViz markers (predicted path, grasp frame) on /coupled_ds/markers; 0: off [Hz]
+    markers_horizon_s: 2.0                    # length of the predicted path [s]
+    markers_dt_s: 0.02                        # integration step of the predicted path [s]
+    field_points_per_axis: 6                  # ~/publish_field: samples per axis of the grid (n³ arrows)
+    field_extent_factor: 1.3                  # ~/publish_field: grid size relative to the demonstration's extent

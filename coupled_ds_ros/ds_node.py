@@ -8,11 +8,22 @@ Data flow per tick (SPEC §2.6, §2.8), all poses in the robot base frame b:
 
 Stale target or end-effector pose (older than its timeout, measured on this node's clock at
 receipt) → zero twist and status STALE_INPUT; no target yet → zero twist, WAITING_FOR_TARGET.
+
+RViz (``/coupled_ds/markers``, visualization_msgs/MarkerArray, frame ``base_frame``): at
+``markers_rate_hz`` (default 5, 0 = off) the predicted path from the current pose over
+``markers_horizon_s`` (LINE_STRIP, ns ``predicted_path``; the path if the bottle stays put) and the
+grasp frame (ARROWs, ns ``grasp_frame``); the service ``~/publish_field`` (std_srvs/Trigger)
+publishes the sampled linear velocity field around the grasp once (LINE_LIST, ns ``vector_field``).
+The twist tick is untouched: a separate low-rate timer only hands a snapshot of the poses to a
+worker thread, which runs the compiled rollout (it releases the GIL, ~1-3 ms for 2 s at 0.02 s),
+builds the messages and publishes; a request arriving while the worker is busy is skipped.
 """
 
 from __future__ import annotations
 
 import math
+import queue
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -21,6 +32,8 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from rclpy.node import Node
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from coupled_ds_ros import quaternion as quat
 from coupled_ds_ros.coupled_ds import CoupledDS, limit_twist
@@ -57,6 +70,13 @@ PARAMS = (
     ParamSpec("converged_orientation_rad", 0.05, "status CONVERGED within this angle of the grasp", "rad",
               0.0, math.pi),
     ParamSpec("publish_unstamped", False, "publish geometry_msgs/Twist instead of TwistStamped", read_only=True),
+    ParamSpec("markers_rate_hz", 5.0, "RViz markers (predicted path, grasp frame) on /coupled_ds/markers; 0: off",
+              "Hz", 0.0, 50.0),
+    ParamSpec("markers_horizon_s", 2.0, "length of the predicted path", "s", 0.05, 30.0),
+    ParamSpec("markers_dt_s", 0.02, "integration step of the predicted path", "s", 0.001, 0.5),
+    ParamSpec("field_points_per_axis", 6, "~/publish_field: samples per axis of the grid (n³ arrows)", "", 2, 15),
+    ParamSpec("field_extent_factor", 1.3, "~/publish_field: grid size relative to the demonstration's extent", "",
+              0.1, 10.0),
 )
 
 
@@ -77,7 +97,7 @@ class DsNode(Node):
 
     def __init__(self, ds: CoupledDS | None = None, **kwargs: Any) -> None:
         super().__init__("ds_node", **kwargs)
-        self.params = DeclaredParams(self, PARAMS)
+        self.params = DeclaredParams(self, PARAMS, on_change=self._on_params_changed)
         source = "given in-process"
         if ds is None:
             ds, source = load_or_fit(self.params.values)
@@ -98,9 +118,10 @@ class DsNode(Node):
         self.last_twist_base = np.zeros(6)
         self.last_relative_pose: tuple[np.ndarray, np.ndarray] | None = None
         self.ticks = 0
-        self.missed_cycles = 0
+        self.late_cycles = 0  # ticks that came more than 1.5 periods after the previous one (jitter)
         self._tick_log: list[float] | None = None
         self._last_tick_wall = None
+        self._first_tick_wall = None
         self._period_s = 1.0 / self.params["rate_hz"]
 
         self.create_subscription(PoseStamped, "/coupled_ds/target", self._on_target, sensor_qos())
@@ -112,20 +133,29 @@ class DsNode(Node):
             self._twist_pub = self.create_publisher(TwistStamped, "/coupled_ds/twist", 10)
         self._status_pub = self.create_publisher(String, "~/status", 10)
         self.create_timer(self._period_s, self._tick)
+        self._setup_markers()
 
     # -------------------------------------------------------------------------------- inputs
 
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_target(self, msg: PoseStamped) -> None:
+    def _valid_pose(self, msg: PoseStamped, what: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """(position, unit quaternion) of a finite pose with a usable quaternion, else None (logged)."""
         p, q = pose_to_arrays(msg.pose)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))) or np.linalg.norm(q) < 0.5:
-            self._throttled_warn("target pose is not finite or has no valid quaternion: ignored")
+        n = float(np.linalg.norm(q)) if np.all(np.isfinite(q)) else math.nan
+        if not (np.all(np.isfinite(p)) and 0.5 <= n < math.inf):  # the norm can overflow to inf
+            self._throttled_warn(f"{what} is not finite or has no valid quaternion: ignored")
+            return None
+        return p, q / n
+
+    def _on_target(self, msg: PoseStamped) -> None:
+        pose = self._valid_pose(msg, "target pose")
+        if pose is None:
             return
         if self._target is not None and self._target_rx_s < self._now_s() - self.params["target_timeout_s"]:
             self._evaluate.reset()  # a target seen again after a gap: forget the 180° side memory
-        self._target = (p, q / np.linalg.norm(q))
+        self._target = pose
         self._target_rx_s = self._now_s()
 
     def _on_target_twist(self, msg: TwistStamped) -> None:
@@ -135,12 +165,116 @@ class DsNode(Node):
             self._target_twist_rx_s = self._now_s()
 
     def _on_ee_pose(self, msg: PoseStamped) -> None:
-        p, q = pose_to_arrays(msg.pose)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))) or np.linalg.norm(q) < 0.5:
-            self._throttled_warn("end-effector pose is not finite: ignored")
+        pose = self._valid_pose(msg, "end-effector pose")
+        if pose is None:
             return
-        self._ee = (p, q / np.linalg.norm(q))
+        self._ee = pose
         self._ee_rx_s = self._now_s()
+
+    # ------------------------------------------------------------------------------- markers
+
+    def _setup_markers(self) -> None:
+        from coupled_ds_ros.markers import MARKERS_TOPIC
+
+        self._markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 5)
+        self._markers_timer = None
+        self._marker_jobs: queue.Queue = queue.Queue(maxsize=1)
+        self._marker_evaluator = None  # the worker's own compiled evaluator (built on first field request)
+        self.marker_compute_s: list[float] = []  # wall time of each marker job (s), for diagnostics
+        self.marker_skipped = 0
+        self._marker_worker = threading.Thread(target=self._marker_loop, name="ds_node_markers", daemon=True)
+        self._marker_worker.start()
+        self.create_service(Trigger, "~/publish_field", self._on_publish_field)
+        self._set_markers_rate(self.params["markers_rate_hz"])
+
+    def _set_markers_rate(self, rate_hz: float) -> None:
+        if self._markers_timer is not None:
+            self.destroy_timer(self._markers_timer)
+            self._markers_timer = None
+        if rate_hz > 0:
+            self._markers_timer = self.create_timer(1.0 / rate_hz, self._on_markers_timer)
+
+    def _on_params_changed(self, names: set[str]) -> None:
+        if "markers_rate_hz" in names:
+            self._set_markers_rate(self.params["markers_rate_hz"])
+
+    def _submit_marker_job(self, kind: str) -> bool:
+        """Hand a snapshot of the inputs to the worker; False if the worker is busy or there is no input."""
+        if self._target is None or (kind == "path" and self._ee is None):
+            return False
+        job = (kind, self._target, self._ee, dict(self.params.values), self.get_clock().now().to_msg())
+        try:
+            self._marker_jobs.put_nowait(job)
+        except queue.Full:
+            self.marker_skipped += 1
+            return False
+        return True
+
+    def _on_markers_timer(self) -> None:
+        now = self._now_s()
+        if now - self._target_rx_s > self.params["target_timeout_s"] or now - self._ee_rx_s > self.params[
+            "ee_pose_timeout_s"
+        ]:
+            return  # nothing meaningful to predict from stale inputs
+        self._submit_marker_job("path")
+
+    def _on_publish_field(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if self._target is None:
+            response.success, response.message = False, "no target received yet: the field is drawn around the grasp"
+        elif not self._submit_marker_job("field"):
+            response.success, response.message = False, "marker worker busy, try again"
+        else:
+            n = self.params["field_points_per_axis"] ** 3
+            response.success, response.message = True, f"publishing {n} samples of the field on /coupled_ds/markers"
+        return response
+
+    def _marker_loop(self) -> None:
+        while True:
+            job = self._marker_jobs.get()
+            if job is None:
+                return
+            start = time.perf_counter()
+            try:
+                msg = self._build_markers(*job)
+                self._markers_pub.publish(msg)
+            except Exception as exc:  # never let a drawing problem reach the control loop
+                self.get_logger().warning(f"markers: {exc}", throttle_duration_sec=5.0)
+            self.marker_compute_s.append(time.perf_counter() - start)
+            if len(self.marker_compute_s) > 1000:
+                del self.marker_compute_s[:500]
+
+    def _build_markers(self, kind: str, target: Any, ee: Any, p: dict[str, Any], stamp: Any) -> MarkerArray:
+        from coupled_ds_ros import markers as mk
+
+        p_G, q_G = target
+        frame = p["base_frame"]
+        if kind == "field":
+            if self._marker_evaluator is None:
+                self._marker_evaluator = self.ds.evaluator()
+            pts, vel = mk.sample_field(self.ds, p_G, q_G, p["field_points_per_axis"], p["field_extent_factor"],
+                                       evaluate=self._marker_evaluator)  # fmt: skip
+            return mk.marker_array([mk.field_marker(pts, vel, frame, stamp)])
+        p_E, q_E = ee
+        path, _ = mk.predicted_path(self.ds, p_E, q_E, p_G, q_G, p["markers_horizon_s"], p["markers_dt_s"],
+                                    p["max_linear_speed_m_s"], p["max_angular_speed_rad_s"])  # fmt: skip
+        lifetime = 3.0 / p["markers_rate_hz"] if p["markers_rate_hz"] > 0 else 0.0
+        return mk.marker_array([
+            mk.path_marker(path, frame, stamp, lifetime_s=lifetime),
+            *mk.frame_markers(p_G, q_G, frame, stamp, lifetime_s=lifetime),
+        ])  # fmt: skip
+
+    def stop_markers(self) -> None:
+        """Stop the marker worker (called by destroy_node)."""
+        if self._marker_worker.is_alive():
+            try:
+                self._marker_jobs.put(None, timeout=1.0)
+            except queue.Full:
+                return
+            self._marker_worker.join(timeout=2.0)
+
+    def destroy_node(self) -> None:
+        self.stop_markers()
+        super().destroy_node()
 
     # ---------------------------------------------------------------------------------- tick
 
@@ -183,19 +317,34 @@ class DsNode(Node):
 
     def _tick(self) -> None:
         wall = time.perf_counter()
-        if self._last_tick_wall is not None:
-            late = (wall - self._last_tick_wall) / self._period_s
-            if late > 1.5:
-                self.missed_cycles += round(late) - 1
+        if self._last_tick_wall is None:
+            self._first_tick_wall = wall
+        elif wall - self._last_tick_wall > 1.5 * self._period_s:
+            self.late_cycles += 1
         self._last_tick_wall = wall
         previous = self.state
-        twist = self.compute_twist(self._now_s())
-        if previous != self.state and self.state in (State.TRACKING, State.CONVERGED):
-            self.get_logger().info(f"{self.state.value}")
+        try:
+            twist = self.compute_twist(self._now_s())
+        except Exception as exc:  # one bad input must not kill the loop: zeros, and say why
+            self._evaluate.reset()
+            twist = self._hold(State.FAULT, f"DS evaluation failed: {type(exc).__name__}: {exc}")
+        moving = (State.TRACKING, State.CONVERGED)
+        if self.state in moving and previous not in moving:
+            self.get_logger().info(f"{self.state.value}: inputs fresh, publishing the DS twist")
+        elif self.state == State.CONVERGED and previous != State.CONVERGED:
+            self.get_logger().info("CONVERGED: at the grasp pose", throttle_duration_sec=2.0)
         self.publish_twist(twist)
         self.ticks += 1
         if self._tick_log is not None:
             self._tick_log.append(time.perf_counter() - wall)
+
+    @property
+    def missed_cycles(self) -> int:
+        """Periods that got no tick at all since the first one (the timer skips a period it is late for)."""
+        if self._first_tick_wall is None:
+            return 0
+        expected = round((self._last_tick_wall - self._first_tick_wall) / self._period_s) + 1
+        return max(0, expected - self.ticks)
 
     def publish_twist(self, twist: np.ndarray) -> None:
         self.last_twist_base = twist

@@ -9,6 +9,12 @@ All five nodes share one MultiThreadedExecutor. A recorder samples the simulator
 ``--log-rate-hz`` and writes, to ``--output DIR``: ``report.json``, ``log.csv`` and the paper's
 Fig. 3 / Fig. 4 (``position.png``, ``orientation.png``: robot vs grasp pose over time).
 
+``--bag DIR`` also writes a rosbag2 (mcap, or ``--bag-storage sqlite3``) of the main topics
+(:data:`BAG_TOPICS`: Vicon, target, twists, joint states, commands, end-effector pose, status,
+markers), readable by ``ros2 bag``, Foxglove and PlotJuggler. A recorder node subscribes with
+``raw=True`` and only queues the serialised messages; the bag is written after the run, so the
+500 Hz loop is not slowed down by the writing.
+
 Scenarios: ``static``, ``carried`` (a person carries the bottle, then puts it down), ``pushed``
 (static bottle, the arm is pushed mid-way), ``occluded`` (carried with Vicon gaps), ``noisy``,
 ``teleport`` and ``paper`` (carried, pushed mid-way, settles, grasped: the seed paper's experiment).
@@ -21,6 +27,7 @@ import csv
 import json
 import math
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +48,30 @@ from coupled_ds_ros.moving_target import compose_grasp_pose
 from coupled_ds_ros.ros_utils import State
 from coupled_ds_ros.target_node import TargetNode, tracker_config_from
 from coupled_ds_ros.ur5e_sim import Ur5eSim
+
+
+def bag_topics() -> tuple[tuple[str, Any], ...]:
+    """The topics ``--bag`` records, with their message classes."""
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, String
+    from visualization_msgs.msg import MarkerArray
+
+    return (
+        ("/vicon/bottle/bottle", PoseStamped),
+        ("/coupled_ds/target", PoseStamped),
+        ("/coupled_ds/target_twist", TwistStamped),
+        ("/coupled_ds/twist", TwistStamped),
+        ("/coupled_ds/ee_pose", PoseStamped),
+        ("/joint_states", JointState),
+        ("/forward_velocity_controller/commands", Float64MultiArray),
+        ("/gripper_controller/commands", Float64MultiArray),
+        ("/ds_node/status", String),
+        ("/ik_node/status", String),
+        ("/target_node/status", String),
+        ("/coupled_ds/markers", MarkerArray),
+    )
+
 
 #: missed DS cycles are counted from this time on (s): before it, DDS discovery is still going on.
 WARMUP_S = 1.0
@@ -94,6 +125,8 @@ class GraspSim:
         log_rate_hz: rate of the recorder (Hz).
         context: rclpy context (default: the global one, initialised by the caller).
         executor: see :func:`make_executor`.
+        bag: write a rosbag2 of :func:`bag_topics` to this (new) directory (see :meth:`close_bag`).
+        bag_storage: ``mcap`` or ``sqlite3``.
     """
 
     def __init__(
@@ -105,6 +138,8 @@ class GraspSim:
         log_rate_hz: float = 50.0,
         context: Any = None,
         executor: str = "events",
+        bag: Path | None = None,
+        bag_storage: str = "mcap",
     ) -> None:
         if scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}")
@@ -122,6 +157,19 @@ class GraspSim:
             self.sim.schedule_push(t_s, tcp_m=np.array(dp))
         self.recorder = Node("grasp_sim_recorder", **kw)
         self.nodes = [self.vicon, self.target, self.ds, self.ik, self.sim, self.recorder]
+        self.bag_path = Path(bag) if bag is not None else None
+        self.bag_recorder = None
+        if bag is not None:
+            from coupled_ds_ros.bags import BagWriter, TopicRecorder
+
+            # Its own executor in its own thread: the control executor does not serve its ~4000 msg/s.
+            self.bag_node = Node("grasp_sim_bag", **kw)
+            self.bag_recorder = TopicRecorder(self.bag_node, BagWriter(bag, bag_storage), bag_topics())
+            self._bag_executor = make_executor(executor, context)
+            self._bag_executor.add_node(self.bag_node)
+            self._bag_stop = threading.Event()
+            self._bag_thread = threading.Thread(target=self._spin_bag, name="grasp_sim_bag", daemon=True)
+            self._bag_thread.start()
         self.executor: Executor = make_executor(executor, context)
         for node in self.nodes:
             self.executor.add_node(node)
@@ -202,13 +250,34 @@ class GraspSim:
             "joint_speed_violations": int(self.sim.speed_violations),
             "missed_cycles": int(self.ds.missed_cycles - (self._missed_at_warmup or 0)),
             "missed_cycles_including_startup": int(self.ds.missed_cycles),
+            "late_cycles": int(self.ds.late_cycles),
             "ds_ticks": int(self.ds.ticks),
             "pushes_applied": len(self.sim.pushes_applied),
             "vicon_dropped": {k: int(v) for k, v in self.target.dropped.items()},
             "duration_s": last[0] if last else 0.0,
         }
 
+    def _spin_bag(self) -> None:
+        while not self._bag_stop.is_set():
+            try:
+                self._bag_executor.spin_once(timeout_sec=0.05)
+            except Exception:  # context shut down under us: stop recording
+                return
+
+    def close_bag(self) -> dict[str, int]:
+        """Stop recording, write the queued messages and close the bag; ``{topic: messages written}``."""
+        if self.bag_recorder is None:
+            return {}
+        if not self.bag_recorder.writer.closed:
+            self._bag_stop.set()
+            self._bag_thread.join(timeout=5.0)
+            self.bag_recorder.close()
+            self._bag_executor.shutdown(timeout_sec=1.0)
+            self.bag_node.destroy_node()
+        return dict(self.bag_recorder.writer.counts)
+
     def destroy(self) -> None:
+        self.close_bag()
         for node in self.nodes:
             node.destroy_node()
 
@@ -299,11 +368,22 @@ def run_scenario(
     progress: bool = True,
     context: Any = None,
     executor: str = "events",
+    bag: Path | None = None,
+    bag_storage: str = "mcap",
 ) -> Run:
-    """Build, run and tear down one scenario (rclpy must be initialised on ``context``)."""
-    sim = GraspSim(scenario, ds=ds, rate_hz=rate_hz, seed=seed, context=context, executor=executor)
+    """Build, run and tear down one scenario (rclpy must be initialised on ``context``).
+
+    With ``bag``, the run's report gets ``bag`` (path) and ``bag_messages`` ({topic: count}).
+    """
+    sim = GraspSim(scenario, ds=ds, rate_hz=rate_hz, seed=seed, context=context, executor=executor, bag=bag,
+                   bag_storage=bag_storage)  # fmt: skip
     try:
-        return sim.run(duration_s or sim.scenario.duration_s, stop_after_grasp_s, progress)
+        run = sim.run(duration_s or sim.scenario.duration_s, stop_after_grasp_s, progress)
+        if bag is not None:
+            counts = sim.close_bag()
+            run.report["bag"] = str(bag)
+            run.report["bag_messages"] = counts
+        return run
     finally:
         sim.destroy()
 
@@ -320,7 +400,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", type=Path, help="fitted model (.npz); default: fit the default demonstration")
     parser.add_argument("--stop-after-grasp", type=float, default=1.5,
                         help="stop this many seconds after the gripper closed (negative: run the full duration)")
+    parser.add_argument("--bag", type=Path, help="also write a rosbag2 of the main topics to this (new) directory")
+    parser.add_argument("--bag-storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage (default mcap)")
     args = parser.parse_args(rclpy.utilities.remove_ros_args(sys.argv[1:] if argv is None else argv))
+    if args.bag is not None and args.bag.exists():
+        print(f"grasp_sim: error: {args.bag} already exists (the bag is written to a new directory)", file=sys.stderr)
+        return 2
     rclpy.init()
     try:
         ds = None
@@ -330,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
             ds = load_model(args.model)
         print(f"grasp_sim: scenario '{args.scenario}', loops at {args.rate_hz:g} Hz, output {args.output}")
         run = run_scenario(args.scenario, args.duration, args.rate_hz, args.seed, ds, args.stop_after_grasp,
-                           executor=args.executor)
+                           executor=args.executor, bag=args.bag, bag_storage=args.bag_storage)
     except KeyboardInterrupt:
         return 130
     except ValueError as exc:
@@ -340,6 +425,8 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.try_shutdown()
     for path in write_outputs(run, args.output):
         print(f"wrote {path}")
+    if args.bag is not None:
+        print(f"wrote {args.bag} ({sum(run.report.get('bag_messages', {}).values())} messages)")
     r = run.report
     print(json.dumps(r, indent=2))
     return 0 if r["grasped"] and r["grasp_closed_count"] == 1 else 1

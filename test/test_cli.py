@@ -53,3 +53,47 @@ def test_errors_are_one_line_messages_with_exit_code_2(tmp_path, capsys):
     (tmp_path / "bad.npz").write_text("garbage")
     assert main(["rollout", str(tmp_path / "bad.npz"), "-o", str(tmp_path / "r.csv")]) == 2
     assert "not a readable model" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------- bag input, trimming
+
+
+def _bag_of_default_demo(path, storage, still_s=1.0):
+    """The default demonstration as a PoseStamped bag, with the hand resting before and after."""
+    from coupled_ds_ros.bags import write_poses
+
+    demo = load_demonstration(DEMO)
+    dt = float(np.median(np.diff(demo.t)))
+    n_still = int(still_s / dt)
+    before, after = demo.t[0] - dt * np.arange(n_still, 0, -1), demo.t[-1] + dt * np.arange(1, n_still + 1)
+    t = np.concatenate([before, demo.t, after])
+    x = np.concatenate([np.repeat(demo.x[:1], n_still, 0), demo.x, np.repeat(demo.x[-1:], n_still, 0)])
+    q = np.concatenate([np.repeat(demo.q[:1], n_still, 0), demo.q, np.repeat(demo.q[-1:], n_still, 0)])
+    write_poses(path, "/vicon/hand/hand", t + 1700000000.0, x, q, storage=storage)
+    return demo
+
+
+def test_fit_from_a_bag_trims_the_still_parts(tmp_path, capsys):
+    import pytest
+
+    from coupled_ds_ros.model_io import load_model
+
+    for storage in ("sqlite3", "mcap"):
+        bag = tmp_path / f"bag_{storage}"
+        demo = _bag_of_default_demo(bag, storage)
+        model = tmp_path / f"model_{storage}.npz"
+        assert main(["fit", str(bag), "--topic", "/vicon/hand/hand", "-o", str(model), "--iterations", "40"]) == 0
+        out = capsys.readouterr().out
+        assert "trimmed still parts" in out
+        ds = load_model(model)
+        # The 2 s of rest are gone (and the slowest few tenths of the demonstration's own start and end).
+        assert demo.duration_s - 0.5 <= ds.demo.duration_s <= demo.duration_s + 0.05
+    model = tmp_path / "untrimmed.npz"
+    assert main(["fit", str(bag), "--topic", "/vicon/hand/hand", "-o", str(model), "--iterations", "40",
+                 "--no-trim"]) == 0  # fmt: skip
+    assert load_model(model).demo.duration_s == pytest.approx(demo.duration_s + 2.0, abs=0.05)
+    capsys.readouterr()
+    assert main(["fit", str(bag), "-o", str(model)]) == 2
+    assert "--topic" in capsys.readouterr().err
+    assert main(["fit", str(bag), "--topic", "/nope", "-o", str(model)]) == 2
+    assert "no topic '/nope'" in capsys.readouterr().err

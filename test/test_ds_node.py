@@ -201,3 +201,62 @@ def test_start_up_fails_clearly_on_a_bad_model_file(ros_context, tmp_path):
     bad.write_text("not a model")
     with pytest.raises(ValueError, match=r"bad\.npz"):
         DsNode(context=ros_context, parameter_overrides=[Parameter("model_path", value=str(bad))])
+
+
+# ------------------------------------------------------------------------------------ markers
+
+
+def test_markers_predicted_path_and_field_on_request(ros_context, default_ds):
+    from std_srvs.srv import Trigger
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    r = Rig(ros_context, default_ds, overrides=[("markers_rate_hz", 10.0)])
+    try:
+        arrays = []
+        r.probe.create_subscription(MarkerArray, "/coupled_ds/markers", arrays.append, 10)
+        demo = default_ds.demo
+        p_E, q_E = P_G + quat.rotate(Q_G, demo.x[0]), quat.mul(Q_G, demo.q[0])
+        ticks_before = r.ds_node.ticks
+
+        def keep_sending():
+            r.send(p_E, q_E)
+            return any(m.ns == "predicted_path" for a in arrays for m in a.markers) and len(arrays) >= 3
+
+        assert r.spin_until(keep_sending, timeout_s=5.0)
+        path = next(m for a in arrays for m in a.markers if m.ns == "predicted_path")
+        assert path.type == Marker.LINE_STRIP and path.header.frame_id == "base_link"
+        first = np.array([path.points[0].x, path.points[0].y, path.points[0].z])
+        np.testing.assert_allclose(first, p_E, atol=1e-9)
+        assert len(path.points) == round(2.0 / 0.02) + 1  # markers_horizon_s / markers_dt_s
+        assert sum(m.ns == "grasp_frame" for m in arrays[-1].markers) == 3
+        # Computed in the worker thread (not in the twist tick), in a few ms.
+        assert r.ds_node._marker_worker.is_alive() and r.ds_node.ticks > ticks_before
+        assert 0 < len(r.ds_node.marker_compute_s) and max(r.ds_node.marker_compute_s) < 0.1
+
+        client = r.probe.create_client(Trigger, "/ds_node/publish_field")
+        assert client.wait_for_service(timeout_sec=2.0)
+        future = client.call_async(Trigger.Request())
+        assert r.spin_until(future.done)
+        assert future.result().success, future.result().message
+        assert r.spin_until(lambda: any(m.ns == "vector_field" for a in arrays for m in a.markers))
+        field = next(m for a in arrays for m in a.markers if m.ns == "vector_field")
+        assert field.type == Marker.LINE_LIST and len(field.points) == 2 * 6**3
+
+        # 0 switches the markers off at run time.
+        assert r.ds_node.set_parameters([Parameter("markers_rate_hz", value=0.0)])[0].successful
+        r.spin_until(lambda: False, timeout_s=0.3)
+        n = len(arrays)
+        r.spin_until(lambda: r.send(p_E, q_E) and False, timeout_s=0.5)
+        assert len(arrays) == n
+    finally:
+        r.close()
+
+
+def test_config_yaml_holds_every_parameter_with_its_default():
+    import yaml
+
+    from coupled_ds_ros.ds_node import PARAMS
+    from coupled_ds_ros.paths import config_file
+
+    data = yaml.safe_load(config_file("ds_node.yaml").read_text())["ds_node"]["ros__parameters"]
+    assert data == {s.name: s.default for s in PARAMS}

@@ -167,19 +167,6 @@ def test_target_node_vicon_handler(nodes, msgs):
     _no_bad(guards)
 
 
-def _overflowing_quaternion(msg) -> bool:
-    """A finite quaternion whose norm overflows to inf: the one input ds_node is known to mishandle."""
-    o = msg.pose.orientation
-    q = np.array([o.w, o.x, o.y, o.z])
-    with np.errstate(over="ignore"):
-        return bool(np.isfinite(q).all() and not np.isfinite(np.linalg.norm(q)))
-
-
-KNOWN_DS_NODE_BUG = (
-    "ds_node accepts a finite quaternion whose norm overflows (e.g. w = 1e300), normalises it to all zeros, "
-    "and the compiled DS tick raises ZeroDivisionError (the node dies). Fix in ds_node (not owned here): "
-    "see docs/reliability.md, 'Bugs found'."
-)
 
 
 @FUZZ
@@ -190,18 +177,10 @@ def test_ds_node_handlers(nodes, target, target_twist, ee):
     ds = made["ds"]
     for handler, msg in ((ds._on_target, target), (ds._on_target_twist, target_twist), (ds._on_ee_pose, ee)):
         handler(msg)
-        try:
-            _cycle(made)
-        except ZeroDivisionError:
-            if msg is not target_twist and _overflowing_quaternion(msg):
-                # only this input, only this error: pinned by the strict xfail test below
-                made["ds"]._evaluate.reset()
-                return
-            raise
+        _cycle(made)
     _no_bad(guards)
 
 
-@pytest.mark.xfail(strict=True, reason=KNOWN_DS_NODE_BUG)
 @pytest.mark.parametrize("which", ["target", "ee_pose"])
 def test_ds_node_survives_an_overflowing_quaternion(nodes, which):
     made, _ = nodes
@@ -209,7 +188,7 @@ def test_ds_node_survives_an_overflowing_quaternion(nodes, which):
     ds = made["ds"]
     bad = pose_msg((0.4, 0.0, 0.3), (0.0, 0.0, 0.0, 1e300), "base_link", (0, 0))
     (ds._on_target if which == "target" else ds._on_ee_pose)(bad)
-    ds._tick()  # raises ZeroDivisionError today
+    ds._tick()
     assert np.isfinite(ds.last_twist_base).all()
 
 

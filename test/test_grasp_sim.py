@@ -34,3 +34,34 @@ def test_scenario_converges_and_closes_the_gripper_exactly_once(scenario, ros_co
     header = (tmp_path / "log.csv").read_text().splitlines()[0].split(",")
     assert tuple(header) == LOG_COLUMNS
     assert not math.isnan(r["time_to_grasp_s"])
+
+
+def test_bag_of_a_run_holds_the_main_topics(ros_context, default_ds, tmp_path):
+    from coupled_ds_ros.bags import bag_topics, read_messages, read_poses
+
+    bag = tmp_path / "run_bag"
+    run = run_scenario("static", duration_s=4.0, ds=default_ds, rate_hz=250.0, progress=False,
+                       context=ros_context, bag=bag, stop_after_grasp_s=-1)  # fmt: skip
+    topics = bag_topics(bag)
+    expected = {
+        "/vicon/bottle/bottle": "geometry_msgs/msg/PoseStamped",
+        "/coupled_ds/target": "geometry_msgs/msg/PoseStamped",
+        "/coupled_ds/target_twist": "geometry_msgs/msg/TwistStamped",
+        "/coupled_ds/twist": "geometry_msgs/msg/TwistStamped",
+        "/coupled_ds/ee_pose": "geometry_msgs/msg/PoseStamped",
+        "/joint_states": "sensor_msgs/msg/JointState",
+        "/forward_velocity_controller/commands": "std_msgs/msg/Float64MultiArray",
+        "/ds_node/status": "std_msgs/msg/String",
+        "/ik_node/status": "std_msgs/msg/String",
+        "/target_node/status": "std_msgs/msg/String",
+    }
+    for topic, msgtype in expected.items():
+        assert topics[topic][0] == msgtype
+        assert topics[topic][1] > 0, topic
+    assert run.report["bag_messages"]["/coupled_ds/twist"] == topics["/coupled_ds/twist"][1]
+    assert topics["/coupled_ds/twist"][1] > 250 * 2  # at least half the loop's ticks made it into the bag
+    assert (bag / "metadata.yaml").read_text().count("type_description_hash") >= len(expected)
+    _, js = read_messages(bag, "/joint_states")[-1]
+    assert "shoulder_pan_joint" in list(js.name) and len(js.position) == len(js.name) >= 6
+    t, x, _ = read_poses(bag, "/coupled_ds/ee_pose")
+    assert np.all(np.isfinite(x)) and len(t) > 100
