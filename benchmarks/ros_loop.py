@@ -258,6 +258,7 @@ def _stats_ms(lat: np.ndarray) -> str:
 
 
 def run(quick: bool = False) -> str:
+    load = os.getloadavg()
     rclpy.init()
     try:
         ds = CoupledDS.fit(load_demonstration(config_file("default_demo.csv")))
@@ -274,8 +275,9 @@ def run(quick: bool = False) -> str:
         "## The ROS loop",
         "",
         f"Measured {time.strftime('%Y-%m-%d')} on {platform.node()} ({os.cpu_count()} cores, "
-        f"{platform.python_implementation()} {platform.python_version()}), rclpy's EventsExecutor, Fast DDS on "
-        f"loopback. Reproduce: `.venv/bin/python benchmarks/ros_loop.py{' --quick' if quick else ''}`.",
+        f"{platform.python_implementation()} {platform.python_version()}, load average at start "
+        f"{' / '.join(f'{v:.2f}' for v in load)}), rclpy's EventsExecutor, Fast DDS on loopback. "
+        f"Reproduce: `.venv/bin/python benchmarks/ros_loop.py{' --quick' if quick else ''}`.",
         "",
         f"**Missed DS cycles** (ds_node alone with live inputs, {seconds:.0f} s; missed: periods that got no tick "
         "at all; late: ticks more than 1.5 periods after the previous one; tick: wall time of the callback):",
