@@ -223,10 +223,11 @@ def test_node_publishes_bottle_pose_at_rate_in_vicon_world(ros_context):
     rec = _Recorder(ros_context, vicon)
     try:
         assert rec.spin_until(lambda: rec.poses, 5.0)
-        n0, t0 = len(rec.poses), time.monotonic()
-        rec.spin_until(lambda: False, 0.5)
-        rate = (len(rec.poses) - n0) / (time.monotonic() - t0)
-        assert 120.0 < rate < 230.0  # 200 Hz nominal; a shared 2-core machine jitters
+        n0 = len(rec.poses)
+        assert rec.spin_until(lambda: len(rec.poses) >= n0 + 50, 5.0)
+        # The median spacing of the stamps (the publish times) is the rate; a busy machine only adds outliers.
+        stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in rec.poses[n0:]])
+        assert np.median(np.diff(stamps)) == pytest.approx(1.0 / 200.0, rel=0.15)
         msg = rec.poses[-1]
         assert msg.header.frame_id == "vicon_world"
         p = msg.pose.position

@@ -194,9 +194,10 @@ def test_bad_joint_states_are_rejected_and_zeros_published(make, case):
     assert h.spin_until(h.moving)
     h.js = _bad_joint_states()[case]
     assert h.spin_until(lambda: h.node.rejected_joint_states > 0 and h.stopped(), 2.0)
-    h.spin_for(0.1)
+    n_stopped = len(h.commands)
+    assert h.spin_until(lambda: len(h.commands) >= n_stopped + 20, 2.0)  # count commands, not time
     assert h.stopped() and h.status[-1] == "STALE_INPUT"
-    assert all(not any(c) for _, c in h.commands[-20:])
+    assert all(not any(c) for _, c in h.commands[n_stopped:])
 
 
 def test_stale_twist_gives_zeros_within_one_timeout(make):
