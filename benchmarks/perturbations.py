@@ -138,6 +138,8 @@ def recovery(traj: Trajectory, p: Perturbation, demo_x: np.ndarray, demo_q: np.n
     d = metrics.path_distance(x, demo_x)
     t_after = t_rel[idx]
     peak = int(np.argmax(d))
+    if d[peak] <= RETURN_TOL_EXTENT * size:  # never left the path
+        peak = 0
     back = peak + np.flatnonzero(d[peak:] <= RETURN_TOL_EXTENT * size)
     return_s = float(t_after[back[0]]) if len(back) else math.nan
     after_return = float(d[back[0] :].max()) if len(back) else math.nan

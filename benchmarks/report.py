@@ -303,10 +303,9 @@ def findings(variants: dict[str, list[CaseResult]]) -> str:
             dmp_hold = column(cases, "dmp_hold_max_dev_m") / column(cases, "extent_m")
             out.append(
                 f"- **{name}, DMP vs DS**: at 1.5 T the DMP is still a median {fmt(100 * np.median(dmp_final))} % of "
-                "the extent from the goal (it overshoots after T: the recordings end at a non-zero speed and the "
-                "time-indexed forcing term does not know where the arm is); the DS is at the goal. Held for "
-                f"0.2 T, the DMP leaves the path by a median {fmt(100 * np.median(dmp_hold))} % of the extent "
-                f"(its phase ran on), the DS by {fmt(100 * np.median(ds_hold))} %."
+                "the extent from the goal (its spring-damper settles after its phase has run out), the DS is "
+                f"at the goal. Held for 0.2 T, the DMP leaves the path by a median {fmt(100 * np.median(dmp_hold))} "
+                f"% of the extent (its phase ran on), the DS by {fmt(100 * np.median(ds_hold))} %."
             )
     pose = variants.get("pose-LASA", [])
     if pose:
@@ -400,7 +399,7 @@ def per_shape_table(cases: Sequence[CaseResult], pose: bool) -> str:
 def sensitivity_table(base: Sequence[CaseResult], alternatives: dict[str, list[CaseResult]]) -> str:
     header = [
         "settings",
-        "fit s median / worst",
+        "fit CPU s median / worst",
         "RMSE % extent median / worst",
         "θ mean rad median / worst",
         "θ vs nearest demo point median",
@@ -558,7 +557,8 @@ def write_report(
             "a user can set. `max_orientation_gradient` caps θ_j σ_j of each rotation step: no effect on positions "
             "(rotation steps do not move points); on orientation it trades a sharper fit for a smoother field "
             "(smaller ω spikes, so less lag of the integrated orientation). The value 4 was picked from a sweep "
-            "of {12 (default), 6, 4} on the default demo and three pose-LASA shapes (Sshape, heee, Khamesh); "
+            "of {12 (default), 6, 4} on the default demo and three pose-LASA shapes (Sshape, heee, Khamesh), "
+            "made when the default FitSettings.beta was still 0.7; "
             "β = −8 (the SPEC's range is [−8, −2]) doubles the rate at which the orientation error decays, which "
             "halves the tracking lag. 'Tracking' is the mean angle between the integrated latent orientation "
             "and g2(x) (an integration effect at dt = 2 ms); 'field' is the learned orientation g1 ⊗ g2 at the "

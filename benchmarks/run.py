@@ -74,9 +74,7 @@ def shape_list(args: argparse.Namespace) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     wall0 = time.perf_counter()
-    command = "python benchmarks/run.py " + " ".join(
-        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:])
-    )
+    command = " ".join(["python benchmarks/run.py", *map(shlex.quote, argv if argv is not None else sys.argv[1:])])
     machine = report.machine_info()
     variants_wanted = [v.strip() for v in args.variants.split(",") if v.strip()]
     bad = [v for v in variants_wanted if v not in VARIANTS]
