@@ -201,6 +201,9 @@ class FitSettings:
         max_orientation_gradient: cap on θ_j σ_j √(2/e) L, the peak angle change per unit of L that
             one rotation step can create (a sharp field gives huge ω nearby).
         min_width: lower bound of ρ and σ (in 1/L): keeps each step local enough to matter.
+        max_width: upper bound of ρ and σ (in 1/L). The invertibility bound alone lets a tiny
+            correction take a huge ρ: steps far narrower than the sample spacing make J_h nearly
+            singular between samples and throw rollouts off the latent line.
     """
 
     iterations: int = 150
@@ -211,6 +214,7 @@ class FitSettings:
     tol_orientation_rad: float = 2e-3
     max_orientation_gradient: float = 12.0
     min_width: float = 0.25
+    max_width: float = 30.0
 
     def __post_init__(self) -> None:
         checks = [
@@ -220,7 +224,7 @@ class FitSettings:
             (0.0 < self.margin < 1.0, "margin must be in (0, 1)"),
             (self.tol_position >= 0.0 and self.tol_orientation_rad >= 0.0, "tolerances must be >= 0"),
             (self.max_orientation_gradient > 0.0, "max_orientation_gradient must be > 0"),
-            (self.min_width >= 0.0, "min_width must be >= 0"),
+            (0.0 <= self.min_width < self.max_width, "need 0 <= min_width < max_width"),
         ]
         for ok, message in checks:
             if not ok:
@@ -295,7 +299,7 @@ def fit_pose_diffeomorphism(
             m = int(np.argmax(pos_err))
             c = z[m].copy()
             v = s.beta * (y_t[m] - z[m])
-            rho_max = s.margin * RHO_V_BOUND / max(float(np.linalg.norm(v)), 1e-300)
+            rho_max = min(s.margin * RHO_V_BOUND / max(float(np.linalg.norm(v)), 1e-300), s.max_width)
             d2 = np.sum((z - c) ** 2, axis=1)
 
             def pos_cost(rho: float, d2=d2, v=v, z=z) -> float:
@@ -316,7 +320,7 @@ def fit_pose_diffeomorphism(
             u = quat.log(quat.mul(tgt_q[n], quat.conj(qc[n]))) * s.beta_q
             theta = 2.0 * float(np.linalg.norm(u))
             if theta > 1e-12:
-                sigma_max = s.max_orientation_gradient / (theta * _GRAD_W_PEAK)
+                sigma_max = min(s.max_orientation_gradient / (theta * _GRAD_W_PEAK), s.max_width)
                 d2 = np.sum((z - p) ** 2, axis=1)
 
                 def rot_cost(sigma: float, d2=d2, u=u, qc=qc) -> float:
