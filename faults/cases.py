@@ -14,6 +14,7 @@ Time origin: the harness start; faults start at :data:`FAULT_AT_S` or later, onc
 from __future__ import annotations
 
 import math
+import os
 import socket
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -32,8 +33,10 @@ from faults.recorder import OSCILLATION_MAX_REVERSALS_PER_S
 FAULT_AT_S = 1.0
 GRASP_TIMEOUT_S = 15.0
 CYCLE_S = 1.0 / 250.0
-#: DDS delivery and executor scheduling slack allowed on top of a node's own timeout (s)
-SLACK_S = 0.05
+#: DDS delivery and executor scheduling slack allowed on top of a node's own timeout (s). `make faults`
+#: measures against 50 ms; the test suite, which shares the machine with everything else, sets a wider
+#: slack through COUPLED_DS_FAULT_SLACK_S (timing figures belong in docs/reliability.md, not in flaky tests).
+SLACK_S = float(os.environ.get("COUPLED_DS_FAULT_SLACK_S", "0.05"))
 
 
 @dataclass

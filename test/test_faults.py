@@ -7,6 +7,7 @@ non-finite published, speed limit kept, no oscillation, the grasp completed wher
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -18,6 +19,9 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the faults/ package lives in the checkout
+# 150 ms of scheduling slack on top of each node's timeout here (50 ms in `make faults`): on a loaded
+# 2-core machine Python timers fire late, and the strict figures are what docs/reliability.md reports.
+os.environ.setdefault("COUPLED_DS_FAULT_SLACK_S", "0.15")
 
 from coupled_ds_ros.ik_node import IkNode
 from coupled_ds_ros.kinematics import UR_JOINT_NAMES
