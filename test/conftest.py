@@ -3,6 +3,8 @@
 import os
 import random
 import tempfile
+from collections.abc import Callable, Iterator
+from typing import Any
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randint(100, 200)))
@@ -44,3 +46,19 @@ def default_ds():
     from coupled_ds_ros.paths import config_file
 
     return CoupledDS.fit(load_demonstration(config_file("default_demo.csv")))
+
+
+def closing_factory(build: Callable[..., Any]) -> Iterator[Callable[..., Any]]:
+    """Yield a factory of test harnesses made by ``build(**params)``; close each one after the test.
+
+    A fixture says ``yield from closing_factory(lambda **p: Harness(ros_context, **p))``.
+    """
+    made: list[Any] = []
+
+    def factory(**params: Any) -> Any:
+        made.append(build(**params))
+        return made[-1]
+
+    yield factory
+    for harness in reversed(made):
+        harness.close()

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import closing_factory
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
@@ -129,15 +130,7 @@ class _Io:
 
 @pytest.fixture
 def io(ros_context):
-    made = []
-
-    def factory(**params):
-        made.append(_Io(ros_context, **params))
-        return made[-1]
-
-    yield factory
-    for m in made:
-        m.close()
+    yield from closing_factory(lambda **params: _Io(ros_context, **params))
 
 
 def _moving_stream(h: _Io) -> list[int]:

@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from conftest import closing_factory
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -105,16 +106,7 @@ class Harness:
 
 @pytest.fixture
 def make(ros_context, default_ds):
-    made = []
-
-    def factory(**params):
-        h = Harness(ros_context, default_ds, **params)
-        made.append(h)
-        return h
-
-    yield factory
-    for h in made:
-        h.close()
+    yield from closing_factory(lambda **params: Harness(ros_context, default_ds, **params))
 
 
 def test_a_vicon_pose_and_joint_states_give_the_command_of_the_control_objects(make, default_ds):

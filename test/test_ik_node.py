@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from conftest import closing_factory
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -129,16 +130,7 @@ class Harness:
 
 @pytest.fixture
 def make(ros_context):
-    made = []
-
-    def factory(**params):
-        h = Harness(ros_context, **params)
-        made.append(h)
-        return h
-
-    yield factory
-    for h in made:
-        h.close()
+    yield from closing_factory(lambda **params: Harness(ros_context, **params))
 
 
 def reference_command(q, twist, **params):
@@ -188,6 +180,28 @@ def test_refused_inputs_stop_the_arm_and_are_counted(make):
     assert h.node.supervisor.rejected["joint_states"] > 0
 
 
+def test_no_motion_is_commanded_before_the_graph_check_after_the_discovery_settle_time(make):
+    t_start_s = time.monotonic()
+    h = make(startup_graph_wait_s=1.5)
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(h.moving, 15.0)
+    first_moving_s = next(t for t, c in h.commands if np.any(np.abs(c) > 1e-6))
+    assert first_moving_s - t_start_s >= 1.5  # received: sent after the wait at the earliest
+
+
+def test_an_ik_node_started_beside_another_commander_never_moves_and_reports_fault(make):
+    """The second-ik_node case of issue 15: the other publisher exists before this node starts."""
+    h = make(startup_graph_wait_s=1.0)
+    other = h.io.create_publisher(Float64MultiArray, "/forward_velocity_controller/commands", 10)
+    h.io.create_timer(0.01, lambda: other.publish(Float64MultiArray(data=[0.0] * 6)))
+    h.twist = twist_msg(TWIST)
+    assert h.spin_until(lambda: h.node.state.value == "FAULT", 15.0)
+    assert "another publisher on /forward_velocity_controller/commands: /ik_node_test_io" in h.node.supervisor.reason
+    h.spin_for(1.0)
+    mine = [c for _, c in h.commands if len(c) == 6 and np.any(np.abs(c) > 1e-6)]
+    assert mine == []  # neither before the check nor after it
+
+
 def test_shutdown_publishes_zeros(make):
     h = make()
     h.twist = twist_msg(TWIST)
@@ -215,9 +229,10 @@ def test_destroying_the_node_publishes_zeros_too(make):
 def test_position_interface_publishes_positions_on_the_position_controller_topic(make):
     h = make(command_interface="position")
     h.twist = twist_msg(TWIST)
-    assert h.spin_until(lambda: len(h.commands) > 3)
+    # held at Q0 until the start-up graph check (startup_graph_wait_s), then moving
+    assert h.spin_until(lambda: h.commands and np.abs(h.last_command() - Q0).max() > 0, 10.0)
     cmd = h.last_command()
-    assert np.abs(cmd - Q0).max() < 0.1 and np.abs(cmd - Q0).max() > 0  # positions near Q0, moving
+    assert np.abs(cmd - Q0).max() < 0.1  # positions near Q0
     h.executor.remove_node(h.node)
     h.node.on_shutdown()
     h.spin_for(0.2)

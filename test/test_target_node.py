@@ -6,6 +6,7 @@ import time
 import numpy as np
 import pytest
 import yaml
+from conftest import closing_factory
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -88,16 +89,7 @@ class Probe:
 
 @pytest.fixture
 def probe_factory(ros_context):
-    made = []
-
-    def make(**kwargs):
-        p = Probe(ros_context, **kwargs)
-        made.append(p)
-        return p
-
-    yield make
-    for p in made:
-        p.close()
+    yield from closing_factory(lambda **kwargs: Probe(ros_context, **kwargs))
 
 
 def _pose_arrays(msg: PoseStamped):

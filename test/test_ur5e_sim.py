@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from conftest import closing_factory
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
@@ -72,16 +73,7 @@ class SimHarness:
 
 @pytest.fixture
 def make(ros_context):
-    made = []
-
-    def factory(**params):
-        h = SimHarness(ros_context, **params)
-        made.append(h)
-        return h
-
-    yield factory
-    for h in made:
-        h.close()
+    yield from closing_factory(lambda **params: SimHarness(ros_context, **params))
 
 
 def test_default_start_is_non_singular_with_the_tcp_in_front_and_tool_down(make):
