@@ -26,6 +26,8 @@
     follow_timeout_s: 0.3
     # time in HOLD before probing whether the arm follows again [s]
     hold_s: 0.5
+    # after start-up, zeros only until a graph check made this long after the start (DDS discovery settled) found nobody else on the command topic and one source per input (source_check_period_s 0: no check, no wait) [s]
+    startup_graph_wait_s: 1.0
     # DLS damping λ_max at an exact singularity [m]
     damping_max: 0.05
     # smallest singular value of J below which damping starts [m]

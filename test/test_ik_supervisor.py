@@ -383,6 +383,45 @@ def test_a_second_source_on_an_input_is_a_fault_with_a_ramped_stop(kin):
     arm.run_until(lambda h: h[2] is State.TRACKING, max_s=1.0)
 
 
+def test_a_node_that_checks_the_graph_commands_only_zeros_until_a_check_after_the_settle_time(kin):
+    """A second ik_node started beside a running one must not move before it could have seen the first."""
+    arm = Arm(kin, resume_after_s=0.0, startup_graph_wait_s=1.0)
+    arm.sup.require_graph_check(arm.t)
+    t_start = arm.t
+    arm.sup.on_graph_check(arm.t + 0.1, "")  # a check before discovery settled does not count
+    arm.run_until(lambda h: h[0] >= t_start + 1.5, max_s=2.0)
+    assert not np.any(arm.commands)
+    assert arm.history[-1][2] is State.WAITING_FOR_TARGET and "graph check" in arm.history[-1][3]
+    arm.sup.on_graph_check(arm.t, "")
+    arm.run_until(lambda h: h[2] is State.TRACKING and np.any(h[1]), max_s=0.1)
+
+
+def test_the_first_graph_check_after_the_settle_time_that_sees_another_commander_is_a_fault(kin):
+    arm = Arm(kin, resume_after_s=0.0, startup_graph_wait_s=1.0)
+    arm.sup.require_graph_check(arm.t)
+    arm.cycle(10)
+    arm.sup.on_graph_check(arm.t + 1.0, "another publisher on /forward_velocity_controller/commands: /ik_node")
+    arm.cycle(100)
+    assert arm.history[-1][2] is State.FAULT and "/ik_node" in arm.history[-1][3]
+    assert not np.any(arm.commands)
+    arm.sup.on_graph_check(arm.t, "")  # the other node left (SourceGuard held the reason for clear_s)
+    arm.run_until(lambda h: h[2] is State.TRACKING, max_s=0.1)
+
+
+def test_a_running_node_that_sees_a_second_commander_ramps_down_to_fault(kin):
+    arm = Arm(kin, resume_after_s=0.0, startup_graph_wait_s=1.0)
+    arm.sup.require_graph_check(arm.t)
+    arm.sup.on_graph_check(arm.t + 1.0, "")
+    arm.twist = 5 * TWIST
+    arm.run_until(lambda h: np.abs(h[1]).max() > 0.5, max_s=3.0)
+    arm.sup.on_graph_check(arm.t, "another publisher on /forward_velocity_controller/commands: /ik_node_b")
+    _, cmd, state, reason = arm.cycle()
+    assert state is State.FAULT and "/ik_node_b" in reason
+    assert 0 < np.abs(cmd).max() < np.abs(arm.commands[-2]).max()  # a ramp, not a step
+    arm.cycle(300)
+    assert not np.any(arm.commands[-1])
+
+
 def test_without_gripper_feedback_the_lift_waits_for_the_fingers_to_close(kin):
     """A topic backend cannot say when the fingers have closed: the lift starts gripper_settle_s later."""
     arm = Arm(kin, gripper=Gripper(detections=[None]), resume_after_s=0.0, post_grasp_lift_m=0.05,

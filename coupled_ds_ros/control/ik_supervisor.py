@@ -32,6 +32,12 @@ faster if needed to end within ``max_stop_time_s`` (a category-2 style stop), ex
 itself makes moving on dangerous or pointless: an internal error or a non-finite result (FAULT), and
 HOLD (the arm is not moving anyway; its controller must not find a stale speed when it resumes).
 
+**Graph.** The node feeds every check of the ROS graph (:meth:`IkSupervisor.on_graph_check`): a second
+source on an input or another publisher on the command topic is FAULT with a ramped stop. A node that
+checks the graph (:meth:`IkSupervisor.require_graph_check`) commands nothing but zeros until a check made
+``startup_graph_wait_s`` after its start (discovery settled) has run, so a second ik_node started beside a
+running one never drives the arm, not even for the moments before it has seen the first.
+
 **Command interface.** ``velocity``: the output is the joint velocity (rad/s) for
 ``forward_velocity_controller`` (keeps applying the last command: a dead node leaves the arm moving).
 ``position``: the output is a joint position (rad) integrated from that velocity for
@@ -88,6 +94,7 @@ class IkConfig(FromValues):
     post_grasp_lift_m: float = 0.0
     lift_speed_m_s: float = 0.05
     gripper_settle_s: float = 1.0
+    startup_graph_wait_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.command_interface not in COMMAND_INTERFACES:
@@ -187,6 +194,8 @@ class IkSupervisor:
         self.gripper_close_requests = 0
         self.rejected = {"joint_states": 0, "twist": 0, "target": 0, "target_twist": 0}
         self.source_fault = ""  # set by the node's graph check: an input with more than one source
+        self._graph_wait_from_s: float | None = None  # require_graph_check: the node's start (s)
+        self._graph_settled = True  # a graph check after the discovery settle time has run (or none required)
         self._js_conflict: tuple[float, str] | None = None  # (time, reason) of the last two-source joint state
         self.state = State.WAITING_FOR_TARGET
         self.reason = ""
@@ -197,6 +206,27 @@ class IkSupervisor:
         """What the supervisor does besides following the twist: ``grasping`` (close in flight), ``lifting``,
         ``grasped``, ``opening`` / ``backing_off`` (after a missed grasp), ``fault``; None = following it."""
         return self._phase
+
+    # ------------------------------------------------------------------------------ graph checks
+
+    def require_graph_check(self, now_s: float) -> None:
+        """The node checks the ROS graph (one source per input, nobody else on its command topic).
+
+        From ``now_s`` (the node's start, s) no motion is commanded (zeros only) until
+        :meth:`on_graph_check` has reported a check made at least ``startup_graph_wait_s`` later: before
+        discovery has settled a second ik_node already driving the arm is invisible, and a new node that
+        moved at once would interleave its commands with it (issue 15: 7.8 and 14.4 mm toward the second
+        node's pose before its first check).
+        """
+        self._graph_wait_from_s = now_s
+        self._graph_settled = False
+
+    def on_graph_check(self, now_s: float, reason: str) -> None:
+        """The verdict of a graph check made at ``now_s`` (s): '' = clean, else the reason (FAULT, ramped stop,
+        until a check finds the graph clean again)."""
+        self.source_fault = reason
+        if self._graph_wait_from_s is not None and now_s - self._graph_wait_from_s >= self.config.startup_graph_wait_s:
+            self._graph_settled = True
 
     # ---------------------------------------------------------------------------------- inputs
 
@@ -300,6 +330,10 @@ class IkSupervisor:
         if self.source_fault:
             self._clean_since_s = None
             return State.FAULT, self.source_fault, self._ramp_down()
+        if not self._graph_settled:
+            self._clean_since_s = None
+            return (State.WAITING_FOR_TARGET, f"waiting for the first graph check after discovery settled "
+                    f"({c.startup_graph_wait_s} s): nobody else may command this arm", self._ramp_down())
         if self._js_conflict is not None and now_s - self._js_conflict[0] < JOINT_STATE_CONFLICT_HOLD_S:
             self._clean_since_s = None
             return State.FAULT, f"joint_states from two sources: {self._js_conflict[1]}", self._ramp_down()

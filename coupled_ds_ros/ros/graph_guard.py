@@ -13,6 +13,10 @@ arrive, so it is refused on its first message or the next one, not up to a perio
 2.9 m/s twist moved the TCP 15.6 mm during the 0.54 s a timer-only check took to see it). Outputs
 cannot be watched that way (writers do not match writers): their publisher count is polled every
 :data:`OUTPUT_POLL_S` (``count_publishers``, a few microseconds), and a second one triggers the check.
+
+At start-up a node has not yet discovered the others: with ``settle_s`` one check runs that long after
+the guard is made, and ``on_check`` hands every verdict (with its time) to the control object, which
+commands nothing until such a check has run (ik_node's ``startup_graph_wait_s``).
 """
 
 from __future__ import annotations
@@ -45,9 +49,13 @@ class GraphGuard:
     """See the module docstring. Topics may be relative: they are resolved with the node's namespace."""
 
     def __init__(self, node: Node, inputs: Iterable[str], outputs: Iterable[str], allowed: Iterable[str],
-                 period_s: float, on_change: Callable[[str], None]) -> None:
+                 period_s: float, on_change: Callable[[str], None], *,
+                 on_check: Callable[[float, str], None] | None = None, settle_s: float = 0.0) -> None:
+        """``on_check(now_s, reason)`` is called after every check; with ``settle_s`` > 0 (and checks on) one
+        extra check runs ``settle_s`` after now (discovery settled: the start-up gate of ik_node)."""
         self._node = node
         self._on_change = on_change
+        self._on_check = on_check
         self.guard = SourceGuard([node.resolve_topic_name(t) for t in inputs],
                                  [node.resolve_topic_name(t) for t in outputs],
                                  node.get_fully_qualified_name(), [a for a in allowed if a], clear_s=period_s)
@@ -55,10 +63,18 @@ class GraphGuard:
         self._matched: dict[str, int] = {}  # writers matched per input at the last check
         self._timer = node.create_timer(period_s, self.check) if period_s > 0 else None
         self._out_timer = None
+        self._settle_timer = node.create_timer(settle_s, self._settled) if period_s > 0 and settle_s > 0 else None
         if period_s > 0:
             self._watch_inputs()
             if self.guard.outputs:  # a second ik_node commands at once: look every 0.1 s (4 µs per topic)
                 self._out_timer = node.create_timer(min(period_s, OUTPUT_POLL_S), self._poll_outputs)
+
+    def _settled(self) -> None:
+        """The one check after the discovery settle time (one-shot)."""
+        if self._settle_timer is not None:
+            self._node.destroy_timer(self._settle_timer)
+            self._settle_timer = None
+        self.check()
 
     def _poll_outputs(self) -> None:
         """Count the publishers of each output; a second one triggers the full check (with the node names)."""
@@ -100,10 +116,10 @@ class GraphGuard:
 
     def destroy(self) -> None:
         """Stop checking (the node makes a new guard, e.g. after a parameter change)."""
-        for timer in (self._timer, self._out_timer):
+        for timer in (self._timer, self._out_timer, self._settle_timer):
             if timer is not None:
                 self._node.destroy_timer(timer)
-        self._timer = self._out_timer = None
+        self._timer = self._out_timer = self._settle_timer = None
 
     def publishers(self) -> dict[str, list[str]]:
         """``{topic: [publisher node names]}`` for every guarded topic, from the graph now."""
@@ -129,4 +145,6 @@ class GraphGuard:
             else:
                 self._node.get_logger().warning("every input has one source again")
             self._on_change(reason)
+        if self._on_check is not None:
+            self._on_check(now_s, reason)
         return reason

@@ -137,9 +137,12 @@ class GraspController(Node):
         self.create_subscription(JointState, io.JOINT_STATES_TOPIC, self._on_joint_state, qos)
         self.create_service(Trigger, io.REARM_SERVICE, self._on_rearm)
         self.model = RobotModelSource(self, iv, kin, self.ik, lambda: self._ever_moved)
+        if v["source_check_period_s"] > 0:  # as ik_node: zeros until a check after discovery settled
+            self.ik.require_graph_check(self._now_s())
         self.sources = GraphGuard(self, (io.VICON_TOPIC,),
                                   (cmd_topic, io.TWIST_TOPIC, io.TARGET_TOPIC, io.TARGET_TWIST_TOPIC, io.EE_POSE_TOPIC),
-                                  v["allowed_extra_publishers"], v["source_check_period_s"], self._on_source_fault)
+                                  v["allowed_extra_publishers"], v["source_check_period_s"], self._on_source_fault,
+                                  on_check=self.ik.on_graph_check, settle_s=iv["startup_graph_wait_s"])
         self._timer = control_timer(self, self.stats.period_s, self._tick)
         self.get_logger().info(
             f"DS {source}; model {kin.source}; {v['rate_hz']:g} Hz {iv['command_interface']} commands on "

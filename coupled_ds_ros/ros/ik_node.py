@@ -15,7 +15,9 @@ the gripper command (topic backend); ``~/status`` (String) every cycle.
 Services ``~/rearm`` (std_srvs/Trigger: open, allow new closes, resume) and ``~/reload_robot_description``.
 
 The velocity controller keeps applying its last command, so this node publishes zeros itself whenever
-it cannot command motion, and on shutdown (position mode: the position it holds).
+it cannot command motion, and on shutdown (position mode: the position it holds). Until a graph check
+made ``startup_graph_wait_s`` after start-up has found nobody else on the command topic it publishes
+zeros only (a second ik_node started beside a running one never moves the arm).
 """
 
 from __future__ import annotations
@@ -90,9 +92,11 @@ class IkNode(Node):
         self._timer = control_timer(self, 1.0 / p["rate_hz"], self._tick)
         # joint_states may have several publishers (a gripper's broadcaster): the merge catches a second arm source
         inputs = (io.TWIST_TOPIC, io.TARGET_TOPIC, io.TARGET_TWIST_TOPIC)
+        if p["source_check_period_s"] > 0:  # zeros until a check after discovery settled: no second ik_node
+            self.supervisor.require_graph_check(self._now_s())
         self.sources = GraphGuard(self, inputs, (topic, io.EE_POSE_TOPIC),
-                                  p["allowed_extra_publishers"], p["source_check_period_s"],
-                                  lambda reason: setattr(self.supervisor, "source_fault", reason))
+                                  p["allowed_extra_publishers"], p["source_check_period_s"], lambda reason: None,
+                                  on_check=self.supervisor.on_graph_check, settle_s=p["startup_graph_wait_s"])
         if p["gripper_backend"] == "socket" and p["gripper_activate_at_startup"]:
             self.supervisor.gripper.request_activate()  # the fingers move through their stroke: not at the bottle
         self.get_logger().info(

@@ -42,6 +42,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     P("follow_timeout_s", 0.3, "the arm not executing the command this long (protective stop, paused, speed "
       "slider at 0) gives HOLD", "s", 0.02, 10.0),
     P("hold_s", 0.5, "time in HOLD before probing whether the arm follows again", "s", 0.0, 60.0),
+    P("startup_graph_wait_s", 1.0, "after start-up, zeros only until a graph check made this long after the "
+      "start (DDS discovery settled) found nobody else on the command topic and one source per input "
+      "(source_check_period_s 0: no check, no wait)", "s", 0.0, 30.0, read_only=True),
     P("damping_max", 0.05, "DLS damping λ_max at an exact singularity", "m", 0.0, 1.0),
     P("singular_threshold", 0.05, "smallest singular value of J below which damping starts", "m", 1e-4, 1.0),
     P("joint_speed_limit_rad_s", 1.5, "joint speed bound (one scale factor; the UR5e can do π)", "rad/s", 0.01,
