@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from coupled_ds_ros.control.target_tracker import PoseCheck, validate_pose
+from coupled_ds_ros.control.target_tracker import DropReason, PoseCheck, judge_stamp, validate_pose
 
 #: |‖q‖ − 1| above this drops a pose (a corrupted message, not rounding); below, q is normalised.
 QUAT_NORM_TOLERANCE = 0.05
@@ -59,16 +59,17 @@ def check_frame(frame_id: str, expected: str) -> str | None:
 def check_stamp(stamp_s: float, now_s: float, max_skew_s: float, allow_unstamped: bool = False) -> str | None:
     """Why a header stamp (s) cannot be trusted on a receiver whose clock reads ``now_s`` (s), or None.
 
-    A zero stamp is refused unless ``allow_unstamped`` (a source that has no clock); a stamp further than
-    ``max_skew_s`` from ``now_s`` is refused, with its age in the reason (positive: in the past).
+    The rule is :func:`~coupled_ds_ros.control.target_tracker.judge_stamp`'s (one rule for every input):
+    a zero stamp is refused unless ``allow_unstamped`` (a source that has no clock); a stamp further than
+    ``max_skew_s`` from ``now_s`` is refused. This phrases the reason, with the stamp's age.
     """
-    if stamp_s == 0.0:
-        return None if allow_unstamped else "unstamped (header stamp 0)"
-    age_s = now_s - stamp_s
-    if not abs(age_s) <= max_skew_s:  # NaN-safe
-        when = "old" if age_s > 0 else "in the future"
-        return f"stamp {abs(age_s):.3f} s {when} (limit {max_skew_s:g} s)"
-    return None
+    _, reason = judge_stamp(now_s, stamp_s, max_skew_s, allow_unstamped)
+    if reason is None:
+        return None
+    if reason is DropReason.UNSTAMPED:
+        return "unstamped (header stamp 0)"
+    when = "in the future" if reason is DropReason.STAMP_IN_FUTURE else "old"
+    return f"stamp {abs(now_s - stamp_s):.3f} s {when} (limit {max_skew_s:g} s)"
 
 
 def is_fresh(received_s: float | None, now_s: float, timeout_s: float) -> bool:
