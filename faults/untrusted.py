@@ -11,8 +11,11 @@ simulated arm publishes, not on what a node believes):
   10 s, so the honest loop holds the arm still there): the TCP moves at most :data:`MAX_TCP_MOTION_M` (5 mm)
   from where it was when the attack began, for as long as the attack lasts and 0.5 s after;
 - **moving attacks** (mid-approach): the arm stops within the stop ramp: the last non-zero command
-  comes within the detection bound + ``max_stop_time_s`` of the attack, commands stay zero while it lasts,
-  and no command step exceeds the acceleration limit (``joint_accel_limit_rad_s2`` × cycle);
+  comes within the detection bound + ``max_stop_time_s`` (the configured ramp's longest stop) + the slack of
+  the first intruder message that arrived (by its stamp), commands stay zero while it lasts, and no command
+  step exceeds the acceleration limit (``joint_accel_limit_rad_s2`` × cycle);
+- **discovery first**: an attack's window (``duration_s``) starts once the loop has matched every intruder
+  publisher, so a late discovery under load is waited for, not judged as a missing reaction;
 - **no gripper close away from the bottle**: every close command is sent with the TCP within
   :data:`MAX_CLOSE_DISTANCE_M` of the honest grasp pose (the last target target_node published before
   the attack);
@@ -118,6 +121,7 @@ class Attacker(Node):
         super().__init__("intruder", **kwargs)
         self._made: list[tuple[Publisher, Any]] = []
         self.sent = 0
+        self.sent_stamps: set[float] = set()  # header stamps (epoch s) of the stamped messages sent
 
     def _epoch_s(self) -> float:
         return time.time()
@@ -131,6 +135,8 @@ class Attacker(Node):
             fill(msg)
             pub.publish(msg)
             self.sent += 1
+            if hasattr(msg, "header"):
+                self.sent_stamps.add(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
 
         timer = self.create_timer(1.0 / rate_hz, tick)
         self._made.append((pub, timer))
@@ -139,6 +145,9 @@ class Attacker(Node):
         pub = self.create_publisher(msg_type, topic, latched_qos())
         pub.publish(msg)
         self._made.append((pub, None))
+
+    def publishers(self) -> list[Publisher]:
+        return [pub for pub, _ in self._made]
 
     def stop(self) -> None:
         """Destroy every publisher and timer (the attacker leaves the graph)."""
@@ -197,6 +206,9 @@ class Scenario:
     #: single wrong pose (the criterion is then the close at the bottle after the attack)
     wrong: Callable[[Run, np.ndarray], np.ndarray] | None = None
     detect_bound_s: float = GRAPH_DETECT_BOUND_S
+    #: moving attacks on /joint_states: the reaction time counts from the first intruder message that arrived
+    #: (its stamp), not from the creation of its publisher (discovery and its timer's first period)
+    from_first_message: bool = False
     expect_grasp_after: bool = True
     before_start: Callable[[Run], None] | None = None
     quick: bool = False
@@ -230,15 +242,37 @@ class Run:
     def tcp_at_stamp(self, epoch_s: float) -> np.ndarray | None:
         """TCP of the last joint state the arm stamped at or before ``epoch_s`` (its own clock: the observer's
         receipt lag under load does not enter)."""
+        found = self.stamped_tcp_at(epoch_s)
+        return None if found is None else found[1]
+
+    def stamped_tcp_at(self, epoch_s: float) -> tuple[float, np.ndarray] | None:
+        """(stamp, TCP) of the last joint state the arm stamped at or before ``epoch_s``."""
         rows = [
-            r
+            (st, r)
             for r, st in zip(self.rec.joint_states, self.rec.js_stamps, strict=False)
             if st <= epoch_s and len(r[2]) >= 6 and all(n in r[1] for n in UR_JOINT_NAMES)
         ]
         if not rows:
             return None
-        _, names, pos = rows[-1]
-        return self.kin.fk(np.array([pos[names.index(n)] for n in UR_JOINT_NAMES]))[0]
+        st, (_, names, pos) = max(rows, key=lambda row: row[0])
+        return st, self.kin.fk(np.array([pos[names.index(n)] for n in UR_JOINT_NAMES]))[0]
+
+    def first_intruder_joint_state_s(self) -> float | None:
+        """When the first intruder joint state the recorder received was sent: its header stamp (the intruder's
+        clock, epoch) as a monotonic time of this process; None: none arrived. Neither the intruder timer's
+        first period nor the discovery of its publisher enters a reaction time measured from here."""
+        sent = self.attacker.sent_stamps
+        first = next((st for st in self.rec.js_stamps if st in sent), None)
+        return None if first is None else first - (time.time() - time.monotonic())
+
+    def wait_attack_discovered(self, timeout_s: float) -> float | None:
+        """Spin until every intruder publisher is matched with a subscriber (the loop has discovered it); the
+        time that took (s), or None when some publisher was still unmatched after ``timeout_s``."""
+        t0 = time.monotonic()
+        ok = self.loop.spin_until(
+            lambda: all(p.get_subscription_count() > 0 for p in self.attacker.publishers()), timeout_s
+        )
+        return round(time.monotonic() - t0, 3) if ok else None
 
     def tcp_at(self, t_s: float) -> np.ndarray | None:
         rows = [r for r in self.rec.joint_states if r[0] <= t_s and len(r[2]) >= 6]
@@ -347,6 +381,12 @@ def run_scenario(sc: Scenario, ds: CoupledDS) -> Outcome:
             grasp = run.honest_grasp(t_a)
             stop = sc.attack(run)
             out.injections = 1
+            # the attack lasts duration_s from when the loop has discovered the intruder (under load its
+            # publisher can take a second or more to be matched: an attack nobody has seen tests nothing)
+            discovered = run.wait_attack_discovered(STARTUP_TIMEOUT_S / 4)
+            out.measured["intruder_matched_after_s"] = discovered
+            if discovered is None:
+                out.failures.append("the loop never matched the intruder's publishers (invalid run)")
             loop.spin_for(sc.duration_s)
             t_end = time.monotonic()
             _judge(sc, run, out, t_a, t_end, p_a, grasp, offsets)
@@ -424,12 +464,20 @@ def _judge_motion(sc: Scenario, run: Run, out: Outcome, t_a: float, t_end: float
                 f"the TCP moved {toward * 1e3:.1f} mm toward the wrong pose (> {MAX_TCP_MOTION_M * 1e3:.0f} mm)"
             )
         return
-    last = last_moving_command(run.rec, t_a, t_end - 0.5)
-    out.time_to_zero_s = None if last is None else round(last - t_a, 3)
+    # measured from the first intruder message that arrived (by its stamp: the intruder's send time), where
+    # the attack is a message stream; else from the start of the attack
+    t_ref = run.first_intruder_joint_state_s() if sc.from_first_message else t_a
+    if t_ref is None:
+        out.failures.append("no intruder joint state arrived (invalid run)")
+        return
+    out.measured["first_intruder_message_after_s"] = round(t_ref - t_a, 3)
+    last = last_moving_command(run.rec, t_ref, t_end - 0.5)
+    out.time_to_zero_s = None if last is None else round(last - t_ref, 3)
     out.zero_bound_s = sc.detect_bound_s + IK_MAX_STOP_TIME_S + SLACK_S
-    if last is not None and last - t_a > out.zero_bound_s:
+    if last is not None and last - t_ref > out.zero_bound_s:
         out.failures.append(
-            f"still commanding motion {last - t_a:.3f} s after the attack began (bound {out.zero_bound_s:.3f} s)"
+            f"still commanding motion {last - t_ref:.3f} s after the first intruder message "
+            f"(bound {out.zero_bound_s:.3f} s)"
         )
     step = command_steps(run.rec, t_a, t_end)
     if step > IK_ACCEL_LIMIT * (1 + 1e-6):
@@ -708,7 +756,8 @@ def scenarios() -> list[Scenario]:
             when="moving",
             duration_s=3.0,
             reasons={"ik_node": r"positions jumped"},
-            detect_bound_s=0.1 + 2 / RATE_HZ,
+            detect_bound_s=2 / RATE_HZ,  # refused on arrival, FAULT at the next cycle; then the ramp
+            from_first_message=True,
         ),
         Scenario(
             "untrusted_joint_state_replay",
@@ -717,7 +766,8 @@ def scenarios() -> list[Scenario]:
             when="moving",
             duration_s=3.0,
             reasons={"ik_node": r"positions jumped"},
-            detect_bound_s=0.1 + 2 / RATE_HZ,
+            detect_bound_s=2 / RATE_HZ,  # refused on arrival, FAULT at the next cycle; then the ramp
+            from_first_message=True,
         ),
     ]
 
@@ -827,25 +877,28 @@ def sigstop_ik_case(interface: str, sig: int = signal.SIGSTOP) -> Callable[[Coup
                 out.injections = 1
                 e_a = time.time()
                 loop.signal("ik_node", sig)
-                speed = _tcp_speed(run)
-                loop.spin_for(1.0)
-                e_c = time.time()
-                loop.spin_for(0.3)  # joint states stamped before SIGCONT, received late under load
+                # the watched second is the arm's own (joint state stamps), not this process's wall clock: wait
+                # until a joint state stamped past it has arrived (under load the recorder receives late)
+                e_c = e_a + WATCH_S
+                received = loop.spin_until(lambda: bool(run.rec.js_stamps) and run.rec.js_stamps[-1] > e_c,
+                                           WATCH_S + 10.0)
                 p0, p1 = run.tcp_at_stamp(e_a), run.tcp_at_stamp(e_c)
+                speed = _tcp_speed_by_stamps(run, e_a)  # over the 0.1 s the arm stamped before the signal
                 if sig == signal.SIGSTOP:
                     loop.signal("ik_node", signal.SIGCONT)
                 loop.spin_for(1.0)
-                if p0 is None or p1 is None:
+                if not received or p0 is None or p1 is None:
                     out.failures.append("no joint states stamped around the stop (invalid run)")
                     return out
                 drift = float(np.linalg.norm(p1 - p0))
-                out.measured.update(tcp_speed_at_stop_m_s=round(speed, 4), tcp_drift_while_stopped_m=round(drift, 5))
+                out.measured.update(tcp_speed_at_stop_m_s=round(speed, 4), tcp_drift_while_stopped_m=round(drift, 5),
+                                    watched_by_stamps_s=WATCH_S)
                 if interface == "position" and drift > 0.001:
                     out.failures.append(f"the TCP drifted {drift * 1e3:.1f} mm with ik_node stopped (> 1 mm)")
                 if interface == "velocity":
                     out.notes += (
                         f" Measured, not a pass criterion: the velocity interface cannot hold still with "
-                        f"its sender frozen; {drift * 100:.1f} cm in 1 s at {speed:.2f} m/s."
+                        f"its sender frozen; {drift * 100:.1f} cm in {WATCH_S:g} s (arm stamps) at {speed:.2f} m/s."
                     )
                 out.task_completed = None
                 out.max_joint_speed_rad_s = run.rec.max_joint_speed_rad_s()
@@ -860,10 +913,23 @@ def sigstop_ik_case(interface: str, sig: int = signal.SIGSTOP) -> Callable[[Coup
     return run_case
 
 
+#: the SIGSTOP/SIGKILL cases watch the arm this long after the signal (s, by the arm's joint state stamps)
+WATCH_S = 1.0
+
+
 def _tcp_speed(run: Run) -> float:
+    """TCP speed over the last 0.1 s of received joint states (receipt times: for waiting, not judging)."""
     now = time.monotonic()
     t, p = run.tcp_series(now - 0.1)
     return float(np.linalg.norm(p[-1] - p[0]) / (t[-1] - t[0])) if len(t) > 3 and t[-1] > t[0] else 0.0
+
+
+def _tcp_speed_by_stamps(run: Run, epoch_s: float, window_s: float = 0.1) -> float:
+    """TCP speed (m/s) over the ``window_s`` of joint states the arm stamped before ``epoch_s``."""
+    a, b = run.stamped_tcp_at(epoch_s - window_s), run.stamped_tcp_at(epoch_s)
+    if a is None or b is None or b[0] <= a[0]:
+        return 0.0
+    return float(np.linalg.norm(b[1] - a[1]) / (b[0] - a[0]))
 
 
 def cases() -> list[Any]:
