@@ -54,12 +54,12 @@ def main() -> int:
 
     demo = load_demonstration(config_file("default_demo.csv"))
     measure("defaults", demo)
-    original = dm.anchor_start
-    dm.anchor_start = lambda phi, *args, **kwargs: phi
+    original = dm.anchor_ends
+    dm.anchor_ends = lambda *args, **kwargs: original(*args, **{**kwargs, "start": False})
     try:
         measure("no start anchor", demo)
     finally:
-        dm.anchor_start = original
+        dm.anchor_ends = original
     measure("beta 0.7", demo, DSSettings(check_starts=0, fit=dm.FitSettings(beta=0.7)))
     measure("no width cap (max_width 1e6)", demo, DSSettings(check_starts=0, fit=dm.FitSettings(max_width=1e6)))
     paused = with_pause(demo)

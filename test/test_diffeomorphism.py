@@ -102,6 +102,34 @@ def test_anchoring_makes_the_start_pose_exact(phi):
     assert quat.distance(q[0], qB[0]) < 1e-4
 
 
+def test_anchoring_is_exact_at_the_start_when_the_start_is_near_the_goal():
+    """A loop that starts at 0.25 L from its goal (like LASA BendedLine): the origin anchor overlaps
+    the start anchor. Before they were solved together the origin step moved the start 1.8 % of L
+    off its target (BendedLine: 0.7 mm, Φ1⁻¹(B_1) 7.9 mm from A_1, reproduction 53 % off)."""
+    s = np.linspace(1, 0, 120)
+    x1 = np.array([-0.01, -0.002, 0.0])
+    A = s[:, None] * x1
+    t = 1 - s
+    B = np.column_stack([x1[0] * s - 0.03 * np.sin(np.pi * t),
+                         x1[1] * s + 0.008 * np.sin(np.pi * t) + 0.006 * np.sin(np.pi * t) ** 2, 0 * s])  # fmt: skip
+    qA = quat.power(quat.exp(np.array([0.1, 0.2, 0.3])), s)
+    qB = quat.mul(quat.exp(np.sin(np.pi * s)[:, None] * np.array([0.2, 0.0, 0.1])), qA)
+    phi, _ = fit_pose_diffeomorphism(A, qA, B, qB, FitSettings(iterations=40))
+    L = np.max(np.linalg.norm(B, axis=1))
+    y, q = phi.forward(A[:1], qA[:1])
+    assert np.linalg.norm(y[0] - B[0]) < 1e-12 * L
+    assert quat.distance(q[0], qB[0]) < 1e-7  # arccos resolution
+    assert np.linalg.norm(phi.inverse(B[:1])[0][0] - A[0]) < 1e-10 * L  # the rollout starts on A
+    h0, g0 = phi.forward(np.zeros((1, 3)))
+    assert np.max(np.abs(h0)) < 1e-15 and quat.angle(g0[0]) < 1e-7
+    assert phi.invertibility_margin() < 1.0
+    x = A[:1] + np.random.default_rng(4).normal(size=(20, 3)) * 0.2 * L  # Jacobian near the anchors
+    v = np.random.default_rng(5).normal(size=(20, 3))
+    d = 1e-7 * L
+    fd = (phi.forward(x + d * v)[0] - phi.forward(x - d * v)[0]) / (2 * d)
+    np.testing.assert_allclose(fd, np.einsum("nij,nj->ni", phi.forward_with_jacobians(x)[2], v), atol=1e-6)
+
+
 def test_rotation_only_fit_leaves_positions_untouched():
     s = np.linspace(1, 0, 60)
     x = s[:, None] * np.array([0.2, 0.1, 0.0])

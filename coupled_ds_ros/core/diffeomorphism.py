@@ -348,8 +348,7 @@ def fit_pose_diffeomorphism(
         np.asarray(widths, dtype=float),
     )
     if anchor:
-        phi = anchor_start(phi, src_x[0], src_q[0], tgt_x[0], tgt_q[0], L, translate=translate)
-        phi = anchor_at_origin(phi, L, translate=translate)
+        phi = anchor_ends(phi, src_x[0], src_q[0], tgt_x[0], tgt_q[0], L, translate=translate)
     y_fit, q_fit = phi.forward(src_x, src_q)
     pos_err = np.linalg.norm(y_fit - tgt_x, axis=1)
     rot_err = quat.distance(q_fit, tgt_q)
@@ -366,12 +365,14 @@ def fit_pose_diffeomorphism(
     return phi, report
 
 
-#: width of the anchoring steps, in 1/L: local enough that the start and origin anchors do not
-#: disturb each other (exp(−9) ≈ 1e−4 at a distance L), broad enough to stay smooth.
+#: width of the anchoring steps, in 1/L: broad enough to stay smooth; where the start lies close to
+#: the goal the two anchors overlap, and :func:`anchor_ends` solves them together.
 _ANCHOR_WIDTH = 3.0
+#: the anchors' translations stay below this fraction of the invertibility bound (else narrower).
+_ANCHOR_MARGIN = 0.5
 
 
-def anchor_start(
+def anchor_ends(
     phi: PoseDiffeomorphism,
     source_x: np.ndarray,
     source_q: np.ndarray,
@@ -379,44 +380,140 @@ def anchor_start(
     target_q: np.ndarray,
     length_m: float,
     translate: bool = True,
+    start: bool = True,
 ) -> PoseDiffeomorphism:
-    """Append steps that map the first source pose onto its target exactly.
+    """Append the anchor steps: the attractor exact (``h(0) = 0``, ``g(0) = q_I``) and, with
+    ``start``, the first source pose mapped exactly onto its target.
 
     The demonstration starts at rest, so Φ1 compresses A strongly along the path near its start: a
-    0.1 mm fit error there becomes millimetres in A and the reproduction starts ahead in time. One
-    translation (k = 1 at its centre) and one rotation at the start remove that error.
+    0.1 mm fit error there becomes millimetres in A and the reproduction starts ahead in time (or, on
+    a demonstration that starts near its goal, e.g. LASA BendedLine, far along it). Steps, in order:
+    a translation centred at ``h(A_1)`` (weight 1 there), a translation centred at the image of the
+    origin with ``v = −(that image)`` (so ``h(0) = 0`` exactly), a rotation centred at the start and
+    one centred at 0 with ``u = log ḡ(0)``. When the start is within a few widths of the goal the
+    origin steps also move the start: the start steps' ``v`` and ``u`` are solved (Newton) so that the
+    start is exact **after** the origin steps, not before them.
     """
-    width = _ANCHOR_WIDTH / length_m
+    L = float(length_m)
+    src_x = np.reshape(np.asarray(source_x, dtype=float), (1, 3))
+    src_q = np.reshape(np.asarray(source_q, dtype=float), (1, 4))
+    tgt_x = np.asarray(target_x, dtype=float).reshape(3)
+    tgt_q = np.asarray(target_q, dtype=float).reshape(4)
+    pts = np.vstack([src_x, np.zeros((1, 3))])
+    y_base, g_base = phi.forward(pts, np.vstack([src_q, quat.IDENTITY[None]]))
+    width = _ANCHOR_WIDTH / L
     if translate:
-        y0, _ = phi.forward(np.reshape(source_x, (1, 3)))
-        v = np.asarray(target_x, dtype=float) - y0[0]
-        if np.linalg.norm(v) > 0.0:
-            phi = phi.appended(TRANSLATION, y0[0], v, min(width, 0.5 * RHO_V_BOUND / np.linalg.norm(v)))
-    y0, g0 = phi.forward(np.reshape(source_x, (1, 3)), np.reshape(source_q, (1, 4)))
-    u = quat.log(quat.mul(target_q, quat.conj(g0[0])))
-    if np.linalg.norm(u) > 0.0:
-        phi = phi.appended(ROTATION, y0[0], u, width)
+        steps = None
+        for _ in range(8):  # a broader step (smaller ρ) if the solved translation breaks the margin
+            steps = _solve_translation_anchors(y_base, tgt_x if start else None, width, L)
+            if steps is not None:
+                break
+            width *= 0.5
+        if steps is None:  # start too close to the goal to anchor both: keep the attractor exact
+            steps = _solve_translation_anchors(y_base, None, width, L)
+        for c, v, w in steps:
+            phi = phi.appended(TRANSLATION, c, v, w)
+        y_base, g_base = _apply_steps(steps, TRANSLATION, y_base, g_base)
+    rot = _solve_rotation_anchors(y_base, g_base, tgt_q if start else None, _ANCHOR_WIDTH / L)
+    for c, u, w in rot:
+        phi = phi.appended(ROTATION, c, u, w)
     return phi
 
 
-def anchor_at_origin(phi: PoseDiffeomorphism, length_m: float, translate: bool = True) -> PoseDiffeomorphism:
-    """Append the steps that make the attractor exact: ``h(0) = 0`` and ``g(0) = q_I``.
+def _apply_steps(steps, kind: int, y: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    if not steps:
+        return y, g
+    n = len(steps)
+    part = PoseDiffeomorphism(
+        np.full(n, kind, dtype=np.int64),
+        np.array([c for c, _, _ in steps], dtype=float).reshape(n, 3),
+        np.array([v for _, v, _ in steps], dtype=float).reshape(n, 3),
+        np.array([w for _, _, w in steps], dtype=float),
+    )
+    return part.forward(y, g)
 
-    A translation centred at ``h(0)`` with ``v = −h(0)`` has k = 1 there, so the origin lands on 0;
-    a rotation centred at 0 with ``u = log ḡ(0)`` (weight 1 at 0) cancels ``g(0)``.
-    """
-    width = _ANCHOR_WIDTH / length_m
-    if translate:
-        h0, _ = phi.forward(np.zeros((1, 3)))
-        v = -h0[0]
-        if np.linalg.norm(v) > 0.0:
-            w = min(width, 0.5 * RHO_V_BOUND / np.linalg.norm(v))
-            phi = phi.appended(TRANSLATION, h0[0], v, w)
-    _, g0 = phi.forward(np.zeros((1, 3)))
-    u = quat.log(quat.conj(g0[0]))
-    if np.linalg.norm(u) > 0.0:
-        phi = phi.appended(ROTATION, np.zeros(3), u, width)
-    return phi
+
+def _solve_translation_anchors(y_base: np.ndarray, target: np.ndarray | None, width: float, L: float):
+    """Translation anchors for the images ``y_base`` = (h(A_1), h(0)) (2, 3): a list of
+    (centre, v, width) steps, or None when the start step breaks the invertibility margin."""
+
+    def steps_for(v1: np.ndarray):
+        steps = []
+        o = y_base[1].copy()
+        if target is not None and np.linalg.norm(v1) > 0.0:
+            steps.append((y_base[0].copy(), v1.copy(), width))
+            o = o + math.exp(-width * width * float(np.sum((o - y_base[0]) ** 2))) * v1
+        if np.linalg.norm(o) > 0.0:  # weight 1 at its centre o, v = −o: h(0) = 0 exactly
+            n_o = float(np.linalg.norm(o))
+            steps.append((o.copy(), -o, min(width, _ANCHOR_MARGIN * RHO_V_BOUND / n_o)))
+        return steps
+
+    if target is None:
+        return steps_for(np.zeros(3))
+
+    def residual(v1: np.ndarray) -> np.ndarray:
+        y, _ = _apply_steps(steps_for(v1), TRANSLATION, y_base[:1], np.tile(quat.IDENTITY, (1, 1)))
+        return y[0] - target
+
+    v1 = target - y_base[0]
+    for _ in range(30):
+        r = residual(v1)
+        if np.linalg.norm(r) <= 1e-13 * L:
+            break
+        J = np.empty((3, 3))
+        d = 1e-7 * L
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = d
+            J[:, k] = (residual(v1 + e) - residual(v1 - e)) / (2.0 * d)
+        try:
+            v1 = v1 - np.linalg.solve(J, r)
+        except np.linalg.LinAlgError:
+            return None
+    if not np.all(np.isfinite(v1)) or width * np.linalg.norm(v1) > _ANCHOR_MARGIN * RHO_V_BOUND:
+        return None
+    return steps_for(v1)
+
+
+def _solve_rotation_anchors(y: np.ndarray, g: np.ndarray, target_q: np.ndarray | None, width: float):
+    """Rotation anchors at the anchored positions ``y`` = (start, origin) (2, 3), whose current
+    orientations are ``g`` (2, 4) (``g[0]`` includes the source's q): (centre, u, width) steps."""
+
+    def steps_for(u1: np.ndarray):
+        steps = []
+        g0 = g[1]
+        if target_q is not None and np.linalg.norm(u1) > 0.0:
+            steps.append((y[0].copy(), u1.copy(), width))
+            w = math.exp(-width * width * float(np.sum((y[1] - y[0]) ** 2)))
+            g0 = quat.mul(quat.exp(w * u1), g0)
+        u0 = quat.log(quat.conj(g0))
+        if np.linalg.norm(u0) > 0.0:
+            steps.append((y[1].copy(), u0, width))
+        return steps
+
+    if target_q is None:
+        return steps_for(np.zeros(3))
+
+    def residual(u1: np.ndarray) -> np.ndarray:
+        _, q = _apply_steps(steps_for(u1), ROTATION, y[:1], g[:1])
+        return quat.log(quat.canonical(quat.mul(target_q, quat.conj(q[0]))))
+
+    u1 = quat.log(quat.canonical(quat.mul(target_q, quat.conj(g[0]))))
+    for _ in range(30):
+        r = residual(u1)
+        if np.linalg.norm(r) <= 1e-13:
+            break
+        J = np.empty((3, 3))
+        d = 1e-7
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = d
+            J[:, k] = (residual(u1 + e) - residual(u1 - e)) / (2.0 * d)
+        try:
+            u1 = u1 - np.linalg.solve(J, r)
+        except np.linalg.LinAlgError:
+            break
+    return steps_for(u1)
 
 
 def _bounded_argmin(cost, low: float, high: float) -> float:
