@@ -122,6 +122,15 @@ class _Io:
     def moving(self) -> bool:
         return bool(self.commands) and any(abs(c) > 1e-6 for c in self.commands[-1][1])
 
+    def stream_until_moving(self, js: callable, twist: callable, timeout_s: float = 15.0) -> bool:
+        """Stream until the node commands motion (after its start-up graph check, startup_graph_wait_s)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.stream(0.1, js, twist)
+            if self.moving():
+                return True
+        return False
+
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
         self.node.destroy_node()
@@ -141,8 +150,7 @@ def _moving_stream(h: _Io) -> list[int]:
         stamp[0] += 10_000_000
         return h.joint_state(stamp[0])
 
-    h.stream(1.0, js, h.twist)
-    assert h.moving()
+    assert h.stream_until_moving(js, h.twist)
     return stamp
 
 
@@ -160,8 +168,7 @@ def test_frozen_joint_state_stream_gives_zeros_within_one_timeout(io):
 
 def test_unstamped_joint_states_still_count_as_fresh(io):
     h = io(command_timeout_s=0.1)
-    h.stream(1.0, lambda: h.joint_state(0), h.twist)
-    assert h.moving()
+    assert h.stream_until_moving(lambda: h.joint_state(0), h.twist)
 
 
 @pytest.mark.parametrize("v", [(1e6, 0, 0, 0, 0, 0), (0, 0, 0, 0, 0, 1e3)], ids=["linear", "angular"])
