@@ -33,7 +33,7 @@ from coupled_ds_ros.sim.mujoco.trial import DEMONSTRATIONS, TrialResult, default
 
 FIXES = {
     Failure.PUSHED_AWAY: (
-        "the robot touched the bottle before the close although the DS holds 5 cm behind a moving target. "
+        "the robot touched the bottle before the close although the DS holds a stand-off behind a moving target. "
         "During a Vicon dropout longer than target_node's 0.2 s timeout the target goes stale and the arm "
         "stops while the person walks on, into the open fingers: extrapolate the target with its twist through "
         "short dropouts instead of stopping. A push deflects the arm by centimetres: a larger stand-off while "
@@ -79,6 +79,14 @@ def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
 
+def node_defaults(node: str, name: str) -> float:
+    """The declared default of parameter ``name`` of ``ds_node`` or ``target_node``."""
+    from coupled_ds_ros.ros import ds_node, target_params
+
+    specs = ds_node.PARAMS if node == "ds_node" else target_params.PARAMS
+    return float(next(s.default for s in specs if s.name == name))
+
+
 def write_report(results: list[TrialResult], path: Path, command: str, wall_s: float, demonstration: str) -> str:
     n = len(results)
     ok = [r for r in results if r.success]
@@ -92,6 +100,8 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
     pushes_ok = sorted(r.spec["push"]["magnitude_n"] for r in ok if r.spec["push"])
     pushes_fail = sorted(r.spec["push"]["magnitude_n"] for r in results if not r.success and r.spec["push"])
     sim_s = sum(r.sim_time_s for r in results)
+    so = f"{node_defaults('ds_node', 'standoff_m') * 100:g}"
+    ex = f"{node_defaults('target_node', 'extrapolate_s'):g}"
     lines = [
         "# Grasp success in contact physics",
         "",
@@ -186,7 +196,8 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
         "0.5 kg Ø 65 × 200 mm bottle (friction 0.5 on the table), a mocap hand welded to it until the put-down.",
         "- Control: the package's own control objects wired as the composed `grasp_controller` wires them "
         "(TargetMonitor → DsController → IkSupervisor, coupled_ds_ros/sim/mujoco/trial.py), in lock-step at "
-        "500 Hz with the nodes' declared parameter defaults (DS stand-off 5 cm behind a moving target, close "
+        f"500 Hz with the nodes' declared parameter defaults (DS stand-off {so} cm behind a moving target, "
+        f"the target extrapolated with its twist through Vicon dropouts for up to {ex} s, close "
         "after 0.3 s within 5 mm / 0.05 rad of a target at rest, missed-grasp retry), except two ik_node "
         "parameters: `post_grasp_lift_m` 0.10 (default 0: the criterion needs the lift) and a "
         "`robot_description` that limits wrist 2 to [0.4, π − 0.4] rad (the shipped URDF allows ±2π; why: "

@@ -24,6 +24,16 @@
     grasp_offset_quat_wxyz: [0.7071067811865476, 0.0, 0.7071067811865476, 0.0]
     # no good pose for this long: status STALE_INPUT, one zero twist [s]
     timeout_s: 0.2
+    # through a Vicon dropout, predict the target with its last twist (published at status_rate_hz) for up to this long after the last good pose, then hold it: STALE_INPUT after timeout_s + extrapolate_s; only for a plausible twist (extrapolate_min/max_speed_m_s, extrapolate_max_angular_speed_rad_s), else STALE_INPUT after timeout_s; 0 turns it off [s]
+    extrapolate_s: 0.3
+    # no good pose for this long before the target is predicted (a few Vicon periods, so normal jitter never triggers it) [s]
+    extrapolate_after_s: 0.03
+    # a target slower than this is held, not extrapolated (a still bottle's twist is Vicon noise, below 0.045 m/s at 1 mm noise) [m/s]
+    extrapolate_min_speed_m_s: 0.05
+    # a target twist faster than this is not trusted for extrapolation [m/s]
+    extrapolate_max_speed_m_s: 1.0
+    # a target turning faster than this is not extrapolated [rad/s]
+    extrapolate_max_angular_speed_rad_s: 3.0
     # rate of the staleness check and of ~/status [Hz]
     status_rate_hz: 50.0
     # |norm(q) - 1| above this drops the pose, below it q is normalised

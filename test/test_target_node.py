@@ -208,19 +208,29 @@ def test_pose_in_unexpected_frame_is_dropped(probe_factory):
     assert probe.target.accepted_count == 1
 
 
-def test_moving_bottle_gives_nonzero_twist_then_stale_gives_status_and_one_zero_twist(probe_factory):
-    probe = probe_factory(parameter_overrides=[Parameter("timeout_s", value=0.5)])
+def test_moving_bottle_gives_nonzero_twist_then_extrapolated_then_stale_gives_status_and_one_zero_twist(
+        probe_factory):
+    probe = probe_factory(parameter_overrides=[Parameter("timeout_s", value=0.5)])  # extrapolate_s 0.3 (default)
     probe.wait_connected()
     t0 = time.monotonic()
     for _ in range(40):  # 0.2 m/s along x, stamped and placed at the same real time
         t = time.monotonic() - t0
         probe.send(P_BOTTLE + np.array([0.2 * t, 0.0, 0.0]), Q_I)
         probe.spin_for(0.004)
+    t_sent = time.monotonic()
+    x_sent = P_BOTTLE[0] + 0.2 * (t_sent - t0)
     assert probe.spin_until(lambda: len(probe.twists) >= 40, 2.0)
     v_last, _ = twist_to_arrays(probe.twists[-1].twist)
     assert v_last[0] == pytest.approx(0.2, rel=0.3)
     assert probe.status[-1] == State.TRACKING.value
     assert probe.spin_until(lambda: probe.status and probe.status[-1] == State.STALE_INPUT.value, 5.0)
+    # Through the silence the target was predicted on along +x (status timer, 50 Hz) for up to 0.3 s, and
+    # the target went stale no sooner than timeout_s + extrapolate_s after the last pose.
+    assert time.monotonic() - t_sent >= 0.5 + 0.3 - 0.02
+    assert probe.target.predictions_published > 0 and probe.target.monitor.extrapolations == 1
+    predicted_x = [m.pose.position.x for m in probe.targets]  # the sent ones never pass x_sent
+    assert max(predicted_x) > x_sent + 0.02  # moved on ≥ 2 cm beyond the last sent pose
+    assert max(predicted_x) < x_sent + 0.2 * 0.3 * 1.5 + 0.01  # and no further than the horizon allows
     probe.spin_for(0.3)  # several more staleness checks: still exactly one zero twist
     moving = [i for i, m in enumerate(probe.twists) if any(np.concatenate(twist_to_arrays(m.twist)))]
     after = probe.twists[moving[-1] + 1:]

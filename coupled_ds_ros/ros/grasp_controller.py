@@ -97,7 +97,7 @@ class GraspController(Node):
         source = "given in-process"
         if ds is None:
             ds, source = dsn.load_or_fit(dv)
-        self.target = TargetMonitor(tgp.tracker_config_from(tv), tv["timeout_s"])
+        self.target = TargetMonitor(tgp.tracker_config_from(tv), tv["timeout_s"], tgp.extrapolation_from(tv))
         self.ds = DsController(ds, DsConfig.from_values(dv))
         if reason := check_compiled_tick(self.ds._evaluate, v["rate_hz"], self.get_logger()):
             raise ValueError(reason)
@@ -186,7 +186,7 @@ class GraspController(Node):
         self.ds.config = DsConfig.from_values(dv)
         self.ik.reconfigure(ikp.ik_config_from(iv), ikp.dls_config_from(iv), ikp.workspace_from(iv))
         if any(n.startswith("target.") for n in changed):
-            self.target.reconfigure(tgp.tracker_config_from(tv), tv["timeout_s"])
+            self.target.reconfigure(tgp.tracker_config_from(tv), tv["timeout_s"], tgp.extrapolation_from(tv))
         if any(n.startswith("ik.gripper_") for n in changed):
             self.ik.set_gripper(make_gripper_backend(self, iv, self._publish_gripper))
         self.get_logger().info(f"parameters changed: {sorted(changed)}")
@@ -199,8 +199,14 @@ class GraspController(Node):
         wall = time.perf_counter()
         self.stats.start(wall)
         now_s = self._now_s()
-        if self.target.step(now_s).went_stale:  # as target_node: the target stops moving
+        target_step = self.target.step(now_s)
+        if target_step.went_stale:  # as target_node: the target stops moving
             self.ds.on_target_twist(now_s, self._base, np.zeros(3), np.zeros(3))
+        elif (pred := target_step.prediction) is not None:  # as target_node: a dropout bridged by a prediction
+            self.ds.on_target(now_s, self._base, pred.p_grasp_base, pred.q_grasp_base)
+            self.ds.on_target_twist(now_s, self._base, pred.v_grasp_base, pred.omega_grasp_base)
+            self.ik.on_target(now_s, self._base, pred.p_grasp_base, pred.q_grasp_base)
+            self.ik.on_target_twist(now_s, pred.v_grasp_base, pred.omega_grasp_base)
         pose = self.ik.measure()  # FK + Jacobian once per tick, shared with the IK step
         if pose is not None:
             self.ds.on_ee_pose(now_s, self._base, *pose)
@@ -241,7 +247,8 @@ class GraspController(Node):
         ages = {f"{k}_age_s": round(a, 4) for k, a in self.ik.input_ages_s(now_s).items()}
         return {"rate_hz": self.params["rate_hz"], "missed_cycles": self.stats.missed_cycles,
                 "late_cycles": self.stats.late_cycles, "ds_state": self.ds.state.value,
-                "target_state": self.target.state.value, "missed_grasps": self.ik.missed_grasps, **ages}
+                "target_state": self.target.state.value, "target_extrapolating": self.target.extrapolating,
+                "target_extrapolations": self.target.extrapolations, "missed_grasps": self.ik.missed_grasps, **ages}
 
     # --------------------------------------------------------------------- service / shutdown
 

@@ -10,8 +10,12 @@ Publishes ``coupled_ds/target`` (PoseStamped, grasp pose in ``base_frame``) and 
 stamp (the receipt time when the input stamp is zero). Dropped poses publish nothing, so downstream keeps
 the last good target. ``~/status`` (String) at ``status_rate_hz``: WAITING_FOR_TARGET, TRACKING,
 STALE_INPUT after ``timeout_s`` without a good pose (then one zero target twist is published and the
-history is reset, so the next pose is accepted wherever the bottle is). Names are relative: a namespace
-moves them. Defaults: ``config/target_node.yaml``. Dropped poses by reason: :attr:`TargetNode.dropped`.
+history is reset, so the next pose is accepted wherever the bottle is). Through a dropout of a moving
+bottle the target is predicted with its last twist for up to ``extrapolate_s`` (published on the status
+timer, status TRACKING with the reason "extrapolating", a warning in the log; see
+:mod:`coupled_ds_ros.control.target_monitor`), and STALE_INPUT comes ``extrapolate_s`` later. Names are
+relative: a namespace moves them. Defaults: ``config/target_node.yaml``. Dropped poses by reason:
+:attr:`TargetNode.dropped`.
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from coupled_ds_ros.ros.target_params import (  # noqa: F401  (re-exported for i
     DEFAULT_GRASP_QUAT_WXYZ,
     PARAMS,
     default_values,
+    extrapolation_from,
     tracker_config_from,
     validate,
 )
@@ -60,8 +65,10 @@ class TargetNode(Node):
             raise ValueError(reason)
         self.params = DeclaredParams(self, PARAMS, validate=validate, on_change=self._on_params_changed)
         p = self.params.values
-        self.monitor = TargetMonitor(tracker_config_from(p), p["timeout_s"])
+        self.monitor = TargetMonitor(tracker_config_from(p), p["timeout_s"], extrapolation_from(p))
         self.zero_twists_published = 0
+        self.predictions_published = 0  # extrapolated targets published through dropouts
+        self._extrapolations_logged = 0
         self._pub_target = self.create_publisher(PoseStamped, io.TARGET_TOPIC, 10)
         self._pub_twist = self.create_publisher(TwistStamped, io.TARGET_TWIST_TOPIC, 10)
         self.status = StatusReporter(self, "vicon", values=self._diagnostics, initial="WAITING_FOR_TARGET")
@@ -127,17 +134,33 @@ class TargetNode(Node):
 
     def _on_timer(self) -> None:
         now_s = self._now_s()
+        stale_after_s = self.monitor.stale_after_s()
         step = self.monitor.step(now_s)
         if step.went_stale:
             self.get_logger().warning(
                 f"no good Vicon pose for {self.monitor.staleness.age_s(now_s):.3f} s > "
-                f"{self.monitor.staleness.timeout_s} s: STALE_INPUT, zero target twist"
+                f"{stale_after_s:.3f} s: STALE_INPUT, zero target twist"
             )
             self._publish_zero_twist()
-        self.status.set(step.state.value, self.monitor.source_fault)
+        reason = self.monitor.source_fault
+        if (pred := step.prediction) is not None:
+            if self.monitor.extrapolations != self._extrapolations_logged:
+                self._extrapolations_logged = self.monitor.extrapolations
+                self.get_logger().warning(
+                    f"no good Vicon pose for {pred.age_s:.3f} s: extrapolating the target at "
+                    f"{float(np.linalg.norm(pred.v_grasp_base)):.3f} m/s for up to "
+                    f"{self.monitor.extrapolation.horizon_s} s (total {self.monitor.extrapolations})",
+                    throttle_duration_sec=self.params["log_throttle_s"])
+            reason = f"extrapolating ({pred.age_s:.3f} s since the last good pose)"
+            frame, stamp = self.params["base_frame"], self.get_clock().now().to_msg()
+            self._pub_target.publish(make_pose_stamped(frame, stamp, pred.p_grasp_base, pred.q_grasp_base))
+            self._pub_twist.publish(make_twist_stamped(frame, stamp, pred.v_grasp_base, pred.omega_grasp_base))
+            self.predictions_published += 1
+        self.status.set(step.state.value, reason)
 
     def _diagnostics(self) -> dict[str, Any]:
         return {"accepted": self.accepted_count, "age_s": round(self.monitor.staleness.age_s(self._now_s()), 4),
+                "extrapolating": self.monitor.extrapolating, "extrapolations": self.monitor.extrapolations,
                 **{f"dropped_{k}": v for k, v in sorted(self.dropped.items())}}
 
     def _publish_zero_twist(self) -> None:
@@ -148,7 +171,7 @@ class TargetNode(Node):
 
     def _on_params_changed(self, names: set[str]) -> None:
         p = self.params.values
-        self.monitor.reconfigure(tracker_config_from(p), p["timeout_s"])
+        self.monitor.reconfigure(tracker_config_from(p), p["timeout_s"], extrapolation_from(p))
         if "status_rate_hz" in names:
             self.destroy_timer(self._timer)
             self._timer = self.create_timer(1.0 / p["status_rate_hz"], self._on_timer)

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from coupled_ds_ros.control.target_monitor import Extrapolation
 from coupled_ds_ros.control.target_tracker import TrackerConfig
 from coupled_ds_ros.core.frames import RigidTransform
 from coupled_ds_ros.ros.graph_guard import SOURCE_PARAM_SPECS
@@ -72,6 +73,29 @@ PARAMS = (
         unit="s", low=0.01, high=10.0,
     ),
     ParamSpec(
+        "extrapolate_s", 0.3,
+        "through a Vicon dropout, predict the target with its last twist (published at status_rate_hz) for up to "
+        "this long after the last good pose, then hold it: STALE_INPUT after timeout_s + extrapolate_s; only "
+        "for a plausible twist (extrapolate_min/max_speed_m_s, extrapolate_max_angular_speed_rad_s), else "
+        "STALE_INPUT after timeout_s; 0 turns it off", unit="s", low=0.0, high=1.0,
+    ),
+    ParamSpec(
+        "extrapolate_after_s", 0.03, "no good pose for this long before the target is predicted (a few Vicon "
+        "periods, so normal jitter never triggers it)", unit="s", low=0.0, high=1.0,
+    ),
+    ParamSpec(
+        "extrapolate_min_speed_m_s", 0.05, "a target slower than this is held, not extrapolated (a still "
+        "bottle's twist is Vicon noise, below 0.045 m/s at 1 mm noise)", unit="m/s", low=0.0, high=10.0,
+    ),
+    ParamSpec(
+        "extrapolate_max_speed_m_s", 1.0, "a target twist faster than this is not trusted for extrapolation",
+        unit="m/s", low=0.0, high=10.0,
+    ),
+    ParamSpec(
+        "extrapolate_max_angular_speed_rad_s", 3.0, "a target turning faster than this is not extrapolated",
+        unit="rad/s", low=0.0, high=100.0,
+    ),
+    ParamSpec(
         "status_rate_hz", 50.0, "rate of the staleness check and of ~/status", unit="Hz", low=1.0, high=1000.0
     ),
     ParamSpec(
@@ -122,6 +146,8 @@ def _quat_reason(name: str, value: list[float]) -> str | None:
 def validate(values: dict[str, Any]) -> str | None:
     if not values["expected_frame_id"] or not values["base_frame"]:
         return "expected_frame_id and base_frame must not be empty"
+    if values["extrapolate_min_speed_m_s"] > values["extrapolate_max_speed_m_s"]:
+        return "extrapolate_min_speed_m_s must not exceed extrapolate_max_speed_m_s"
     for name in ("world_to_base_xyz", "grasp_offset_xyz"):
         if len(values[name]) != 3:
             return f"{name} must have 3 values [x, y, z], got {len(values[name])}"
@@ -146,11 +172,22 @@ def tracker_config_from(values: dict[str, Any]) -> TrackerConfig:
         outlier_slack_rad=values["outlier_slack_rad"],
         reacquire_samples=values["reacquire_samples"],
         twist_cutoff_hz=values["twist_cutoff_hz"],
-        reset_gap_s=values["timeout_s"],
+        reset_gap_s=values["timeout_s"] + values["extrapolate_s"],  # a longer gap always went stale first
         expected_frame_id=values["expected_frame_id"],
         max_stamp_skew_s=values["max_stamp_skew_s"],
         allow_unstamped=values["allow_unstamped"],
         occluded_position_m=tuple(values["occluded_position_m"]),
+    )
+
+
+def extrapolation_from(values: dict[str, Any]) -> Extrapolation:
+    """The :class:`Extrapolation` (prediction through dropouts) of a set of parameter values."""
+    return Extrapolation(
+        horizon_s=values["extrapolate_s"],
+        after_s=values["extrapolate_after_s"],
+        min_speed_m_s=values["extrapolate_min_speed_m_s"],
+        max_speed_m_s=values["extrapolate_max_speed_m_s"],
+        max_angular_speed_rad_s=values["extrapolate_max_angular_speed_rad_s"],
     )
 
 

@@ -36,7 +36,7 @@ from coupled_ds_ros.control.ds_controller import DsConfig, DsController
 from coupled_ds_ros.control.gripper import GripperResult
 from coupled_ds_ros.control.ik_supervisor import IkConfig, IkSupervisor
 from coupled_ds_ros.control.state import State
-from coupled_ds_ros.control.target_monitor import TargetMonitor
+from coupled_ds_ros.control.target_monitor import Extrapolation, TargetMonitor
 from coupled_ds_ros.control.target_tracker import TrackerConfig
 from coupled_ds_ros.control.workspace import Workspace
 from coupled_ds_ros.core import quaternion as quat
@@ -190,6 +190,8 @@ class NodeConfigs:
     kinematics: ArmKinematics
     #: the ik_node parameters that differ from their defaults (what grasp_sim --physics sets too)
     ik_overrides: dict[str, Any]
+    #: target_node's prediction through Vicon dropouts
+    extrapolation: Extrapolation = field(default_factory=Extrapolation)
 
 
 def node_configs(lift_m: float = 0.0, lift_speed_m_s: float = 0.05) -> NodeConfigs:
@@ -208,7 +210,7 @@ def node_configs(lift_m: float = 0.0, lift_speed_m_s: float = 0.05) -> NodeConfi
     kin = ik_params.kinematics_from(iv, *ik_params.configured_urdf(iv))
     return NodeConfigs(target_params.tracker_config_from(tv), float(tv["timeout_s"]), DsConfig.from_values(dv),
                        ik_params.ik_config_from(iv), ik_params.dls_config_from(iv), ik_params.workspace_from(iv),
-                       kin, overrides)
+                       kin, overrides, target_params.extrapolation_from(tv))
 
 
 class PhysicsGripper:
@@ -349,7 +351,7 @@ class LockstepRun:
         self.vicon = ViconModel(noise_m=spec.vicon_noise_m, noise_rad=spec.vicon_noise_rad,
                                 origin_error_m=spec.vicon_origin_error_m, dropouts_s=spec.vicon_dropouts_s,
                                 seed=spec.seed)
-        self.target = TargetMonitor(cfg.tracker, cfg.target_timeout_s)
+        self.target = TargetMonitor(cfg.tracker, cfg.target_timeout_s, cfg.extrapolation)
         self.ds = DsController(ds or default_ds(), cfg.ds)
         self.gripper = PhysicsGripper(self.world, self._advance, spec.gripper_speed_m_s, spec.gripper_force_n,
                                       on_close=self._on_close)
@@ -380,11 +382,14 @@ class LockstepRun:
         p_m, q_m, _ = self.vicon.measure(w)
         r = self.target.on_pose(now, VICON_FRAME_ID, now, p_m, q_m)
         if r.accepted:
-            p, q, v, om = r.p_grasp_base, r.q_grasp_base, r.v_grasp_base, r.omega_grasp_base
-            self.ds.on_target(now, self.BASE, p, q)
-            self.ds.on_target_twist(now, self.BASE, v, om)
-            self.ik.on_target(now, self.BASE, p, q)
-            self.ik.on_target_twist(now, v, om)
+            self._on_target(now, r.p_grasp_base, r.q_grasp_base, r.v_grasp_base, r.omega_grasp_base)
+
+    def _on_target(self, now: float, p: np.ndarray, q: np.ndarray, v: np.ndarray, om: np.ndarray) -> None:
+        """A target pose and twist (measured or predicted) to the DS and the IK, as the topics deliver them."""
+        self.ds.on_target(now, self.BASE, p, q)
+        self.ds.on_target_twist(now, self.BASE, v, om)
+        self.ik.on_target(now, self.BASE, p, q)
+        self.ik.on_target_twist(now, v, om)
 
     def _physics(self, phase: str) -> None:
         """One 2 ms step of the world, the outcome monitor, and the trace."""
@@ -423,8 +428,11 @@ class LockstepRun:
         w = self.world
         now = w.time_s + CLOCK_OFFSET_S
         self.ik.on_joint_state(now, list(UR_JOINT_NAMES), w.q_rad.tolist(), now)
-        if self.target.step(now).went_stale:  # as target_node: the target stops moving
+        step = self.target.step(now)
+        if step.went_stale:  # as target_node: the target stops moving
             self.ds.on_target_twist(now, self.BASE, np.zeros(3), np.zeros(3))
+        elif (pred := step.prediction) is not None:  # as target_node: a dropout bridged by a prediction
+            self._on_target(now, pred.p_grasp_base, pred.q_grasp_base, pred.v_grasp_base, pred.omega_grasp_base)
         pose = self.ik.measure()
         if pose is not None:
             self.ds.on_ee_pose(now, self.BASE, *pose)

@@ -1,0 +1,165 @@
+"""TargetMonitor with a fake clock: staleness, and the prediction of a moving target through a Vicon dropout
+(bounded horizon, only for a plausible twist, STALE_INPUT after timeout_s + horizon). No DDS."""
+
+import math
+
+import numpy as np
+import pytest
+
+from coupled_ds_ros.control.state import State
+from coupled_ds_ros.control.target_monitor import Extrapolation, TargetMonitor
+from coupled_ds_ros.control.target_tracker import TrackerConfig
+from coupled_ds_ros.core import quaternion as quat
+
+T0 = 1000.0  # the node's clock (s); stamps equal the receipt times
+DT = 0.01  # Vicon at 100 Hz
+TIMEOUT_S = 0.2
+EXTRA = Extrapolation(horizon_s=0.3, after_s=0.03, min_speed_m_s=0.05, max_speed_m_s=1.0,
+                      max_angular_speed_rad_s=3.0)
+P0 = np.array([0.6, 0.0, 0.2])
+Q_I = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def _monitor(extrapolation: Extrapolation | None = EXTRA) -> TargetMonitor:
+    return TargetMonitor(TrackerConfig(), TIMEOUT_S, extrapolation)  # T_bW = T_OG = identity: grasp = object
+
+
+def _feed(mon: TargetMonitor, v_m_s: np.ndarray, duration_s: float = 1.0, w_rad_s: float = 0.0) -> float:
+    """Vicon samples of a bottle moving at ``v_m_s`` (and turning at ``w_rad_s`` about z) for ``duration_s``,
+    each followed by a status step; returns the time of the last sample."""
+    t = T0
+    for i in range(round(duration_s / DT) + 1):
+        t = T0 + i * DT
+        q = quat.exp(np.array([0.0, 0.0, 0.5 * w_rad_s * i * DT]))
+        assert mon.on_pose(t, "map", t, P0 + v_m_s * (i * DT), q).accepted
+        step = mon.step(t)
+        assert step.state is State.TRACKING and step.prediction is None  # fresh: never predicted
+    return t
+
+
+def _stale_time(mon: TargetMonitor, t_last: float, until_s: float = 1.0) -> tuple[float, list]:
+    """Step the silent monitor every 2 ms; (first time it went stale, the predictions on the way)."""
+    preds = []
+    for k in range(1, round(until_s / 0.002)):
+        now = t_last + k * 0.002
+        step = mon.step(now)
+        if step.went_stale:
+            assert step.prediction is None and step.state is State.STALE_INPUT
+            return now - t_last, preds
+        if step.prediction is not None:
+            preds.append((now, step.prediction))
+    raise AssertionError("never went stale")
+
+
+def test_moving_target_is_extrapolated_with_its_twist_for_the_horizon_then_stale_after_timeout_plus_horizon():
+    mon = _monitor()
+    v = np.array([0.0, -0.2, 0.0])
+    t_last = _feed(mon, v)
+    assert mon.step(t_last + 0.02).prediction is None  # within after_s: normal jitter, the last pose stands
+    assert not mon.extrapolating
+    age_stale, preds = _stale_time(mon, t_last)
+    assert age_stale == pytest.approx(TIMEOUT_S + EXTRA.horizon_s, abs=0.003)  # not at timeout_s any more
+    ages = [p.age_s for _, p in preds]
+    assert min(ages) > EXTRA.after_s and max(ages) <= EXTRA.horizon_s + 1e-9
+    assert max(ages) == pytest.approx(EXTRA.horizon_s, abs=0.003)  # predicted up to the horizon, not beyond
+    p_last = mon_last_pose(v, t_last)
+    for now, pred in preds:  # the last pose moved on with the (converged) twist estimate
+        np.testing.assert_allclose(pred.v_grasp_base, v, atol=0.005)
+        np.testing.assert_allclose(pred.p_grasp_base, p_last + pred.v_grasp_base * (now - t_last), atol=1e-9)
+        assert quat.distance(pred.q_grasp_base, Q_I) < 1e-6
+    assert mon.extrapolations == 1  # one dropout bridged
+    assert not mon.extrapolating and mon.state is State.STALE_INPUT
+
+
+def mon_last_pose(v: np.ndarray, t_last: float) -> np.ndarray:
+    return P0 + v * (t_last - T0)
+
+
+def test_extrapolating_flag_and_resume_on_the_next_good_pose():
+    mon = _monitor()
+    v = np.array([0.15, 0.0, 0.0])
+    t_last = _feed(mon, v)
+    step = mon.step(t_last + 0.1)
+    assert step.prediction is not None and mon.extrapolating and step.state is State.TRACKING
+    t_back = t_last + 0.15  # Vicon back, the bottle where it would be
+    assert mon.on_pose(t_back, "map", t_back, mon_last_pose(v, t_back), Q_I).accepted
+    assert not mon.extrapolating
+    step = mon.step(t_back + 0.005)
+    assert step.prediction is None and step.state is State.TRACKING
+    age_stale, _ = _stale_time(mon, t_back)  # the next dropout is bridged again, counted again
+    assert age_stale == pytest.approx(TIMEOUT_S + EXTRA.horizon_s, abs=0.003)
+    assert mon.extrapolations == 2
+
+
+def test_rotation_is_extrapolated_with_the_angular_velocity():
+    mon = _monitor()
+    w = 1.0  # rad/s about z
+    t_last = _feed(mon, np.array([0.1, 0.0, 0.0]), w_rad_s=w)
+    pred = mon.step(t_last + 0.2).prediction
+    assert pred is not None
+    np.testing.assert_allclose(pred.omega_grasp_base, [0.0, 0.0, w], atol=0.01)
+    yaw_last = w * (t_last - T0)
+    expected = quat.exp(np.array([0.0, 0.0, 0.5 * (yaw_last + pred.omega_grasp_base[2] * 0.2)]))
+    assert quat.distance(pred.q_grasp_base, expected) < 1e-3
+
+
+def test_still_target_is_held_not_drifted_and_goes_stale_after_timeout():
+    """Below min_speed_m_s the twist is Vicon noise: no prediction, the old staleness rule."""
+    mon = _monitor()
+    rng = np.random.default_rng(3)
+    t = T0
+    for i in range(100):
+        t = T0 + i * DT
+        assert mon.on_pose(t, "map", t, P0 + rng.normal(0.0, 0.001, 3), Q_I).accepted
+        mon.step(t)
+    age_stale, preds = _stale_time(mon, t)
+    assert preds == []
+    assert age_stale == pytest.approx(TIMEOUT_S, abs=0.003)
+
+
+@pytest.mark.parametrize("v, w", [
+    (np.array([1.5, 0.0, 0.0]), 0.0),  # faster than a carried bottle (still under the outlier gate's 3 m/s)
+    (np.array([0.2, 0.0, 0.0]), 5.0),  # turning faster than max_angular_speed_rad_s
+])
+def test_implausible_twist_is_never_extrapolated(v, w):
+    mon = _monitor()
+    t_last = _feed(mon, v, 0.5, w_rad_s=w)
+    age_stale, preds = _stale_time(mon, t_last)
+    assert preds == []
+    assert age_stale == pytest.approx(TIMEOUT_S, abs=0.003)
+
+
+def test_plausibility_bounds():
+    e = EXTRA
+    z = np.zeros(3)
+    assert e.plausible(np.array([0.2, 0.0, 0.0]), z)
+    assert not e.plausible(np.array([0.04, 0.0, 0.0]), z)  # noise
+    assert not e.plausible(np.array([1.01, 0.0, 0.0]), z)
+    assert not e.plausible(np.array([0.2, 0.0, 0.0]), np.array([0.0, 3.1, 0.0]))
+    assert not e.plausible(np.array([math.nan, 0.0, 0.0]), z)
+    assert not e.plausible(np.array([0.2, 0.0, 0.0]), np.array([math.inf, 0.0, 0.0]))
+    assert not Extrapolation(horizon_s=0.0).plausible(np.array([0.2, 0.0, 0.0]), z)  # off
+
+
+def test_off_by_default_keeps_the_old_staleness():
+    for mon in (_monitor(None), _monitor(Extrapolation(horizon_s=0.0))):
+        t_last = _feed(mon, np.array([0.0, 0.2, 0.0]))
+        age_stale, preds = _stale_time(mon, t_last)
+        assert preds == [] and mon.extrapolations == 0
+        assert age_stale == pytest.approx(TIMEOUT_S, abs=0.003)
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match="min ≤ max"):
+        _monitor(Extrapolation(horizon_s=0.3, min_speed_m_s=2.0, max_speed_m_s=1.0))
+    with pytest.raises(ValueError, match="≥ 0"):
+        _monitor(Extrapolation(horizon_s=-0.1))
+
+
+def test_no_extrapolation_from_a_history_forgotten_by_a_reconfigure():
+    mon = _monitor()
+    t_last = _feed(mon, np.array([0.2, 0.0, 0.0]))
+    mon.reconfigure(TrackerConfig(), TIMEOUT_S, EXTRA)
+    age_stale, preds = _stale_time(mon, t_last)
+    assert preds == []
+    assert age_stale == pytest.approx(TIMEOUT_S, abs=0.003)
