@@ -157,6 +157,16 @@ class DsController:
         self._ee, self._ee_rx_s = pose, now_s
         return None
 
+    def on_measured_ee_pose(self, now_s: float, p: np.ndarray, q_wxyz: np.ndarray) -> str | None:
+        """The TCP pose computed in this process (forward kinematics of joint states already checked on
+        arrival), in the base frame: stored without the frame and unit-quaternion checks of
+        :meth:`on_ee_pose` (FK gives a unit quaternion), only a finiteness check. The reason if refused."""
+        if not math.isfinite(float(p @ p) + float(q_wxyz @ q_wxyz)):
+            self.rejected["ee_pose"] += 1
+            return "non-finite"
+        self._ee, self._ee_rx_s = (p, q_wxyz), now_s
+        return None
+
     @property
     def target(self) -> _Pose | None:
         """The last accepted grasp pose (p m, q scalar-first), or None."""
@@ -206,7 +216,7 @@ class DsController:
         p_G, q_G = self._target
         p_E, q_E = self._ee
         standoff = self._standoff(now_s)
-        p_A = p_G - quat.rotate(q_G, np.array([0.0, 0.0, standoff])) if standoff > 0.0 else p_G  # the attractor
+        p_A = p_G - _standoff_offset(q_G, standoff) if standoff > 0.0 else p_G  # the attractor
         x_rel, q_rel = pose_in_grasp_frame(p_E, q_E, p_A, q_G)
         twist_rel, _ = limit_twist(self._evaluate(x_rel, q_rel), c.max_linear_speed_m_s, c.max_angular_speed_rad_s)
         v_G = w_G = _ZERO3
@@ -258,3 +268,10 @@ class DsController:
 
 
 _ZERO3 = np.zeros(3)
+
+
+def _standoff_offset(q_G: np.ndarray, standoff_m: float) -> np.ndarray:
+    """``R(q_G) [0, 0, standoff]`` (m): the stand-off along the grasp frame's z axis. The scalar rotation on
+    floats (``quat.rotate`` broadcasts arrays: ~20 µs a call in the tick), the same arithmetic."""
+    w, x, y, z = q_G.tolist()
+    return np.array(quat.rotate_components(w, x, y, z, 0.0, 0.0, standoff_m))

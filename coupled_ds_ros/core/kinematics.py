@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from coupled_ds_ros.core import dls_kernel
 from coupled_ds_ros.paths import urdf_file
 
 UR_JOINT_NAMES: tuple[str, ...] = (
@@ -414,6 +415,10 @@ class DlsIkController:
     5. Position bounds win over the acceleration limit: the toward-bound scaling is applied once more.
 
     Any non-finite input, Jacobian or result gives zeros (and resets the acceleration state).
+
+    Away from every bound (the usual case) steps 1, 3 and 4 run as one compiled call
+    (:mod:`coupled_ds_ros.core.dls_kernel`, the same SVD maths; ~8 µs instead of ~15 numpy calls);
+    :attr:`compiled` false keeps the numpy path (set where numba is missing; tests compare the two).
     """
 
     def __init__(self, kinematics: ArmKinematics, config: DlsConfig | None = None) -> None:
@@ -431,6 +436,10 @@ class DlsIkController:
         self._zeros = np.zeros(n)
         self.qdot_prev_rad_s = np.zeros(n)
         self.info = IkStepInfo()
+        self.compiled = dls_kernel.HAVE_KERNEL  # the fast path in one compiled call (False: numpy only)
+        self._out = np.empty(n)
+        if self.compiled:
+            dls_kernel.warm()  # compiled or loaded from numba's cache now, not in the first control cycle
 
     def reset(self) -> None:
         """Forget the previous command: the next step accelerates from rest."""
@@ -459,6 +468,17 @@ class DlsIkController:
     def solve(self, J: np.ndarray, q_rad: np.ndarray, twist_base: np.ndarray, dt_s: float) -> np.ndarray:
         """Steps 1–5 of the class docstring for a given Jacobian (6, n) (inputs assumed finite-shaped)."""
         cfg = self.config
+        if self.compiled:  # away from every bound (the usual case): steps 1, 3, 4 in one call
+            status, sigma_min, lam, speed_scale, accel_scale = dls_kernel.dls_fast_step(
+                J, q_rad, twist_base, self.qdot_prev_rad_s, self._lower_inner, self._upper_inner,
+                self._inv_speed_limit, cfg.damping_max, cfg.singular_threshold, cfg.joint_accel_limit_rad_s2 * dt_s,
+                self._out)  # fmt: skip
+            if status == dls_kernel.OK:
+                self.qdot_prev_rad_s = qdot = self._out.copy()
+                self.info = IkStepInfo(sigma_min, lam, speed_scale, accel_scale, 0)
+                return qdot.copy()
+            if status == dls_kernel.NONFINITE_RESULT:
+                return self._reject("non-finite result")
         if not _finite(J.ravel()):
             return self._reject("non-finite Jacobian")
         qdot, sigma_min, lam = dls_solve(J, twist_base, cfg.damping_max, cfg.singular_threshold)

@@ -19,10 +19,12 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
@@ -65,7 +67,8 @@ def _group(prefix: str, specs: tuple[ParamSpec, ...]) -> list[ParamSpec]:
 PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("rate_hz", 500.0, "the control rate: target, DS and IK in one tick", "Hz", 10.0, 2000.0, read_only=True),
     ParamSpec("base_frame", "base_link", "the robot base frame of targets, twists and the TCP", read_only=True),
-    ParamSpec("monitor_decimation", 1, "publish the monitoring topics (twist, TCP pose) every n-th tick", "", 1, 1000),
+    ParamSpec("monitor_decimation", 10, "publish the monitoring topics (twist, TCP pose) every n-th tick (10: 50 Hz "
+              "at 500 Hz, 100 Hz at 1 kHz; each publication costs ~20-25 µs of the tick)", "", 1, 1000),
     *SOURCE_PARAM_SPECS,
     *_group("target", tgp.PARAMS),
     *_group("ds", dsn.PARAMS),
@@ -91,8 +94,10 @@ class GraspController(Node):
         super().__init__("grasp_controller", **kwargs)
         if reason := sim_time_refusal(self):
             raise ValueError(reason)
+        self._clock_ns = self._make_clock_ns()
         self.params = DeclaredParams(self, PARAMS, _validate, self._on_params_changed)
         v = self.params.values
+        self._monitor_decimation = int(v["monitor_decimation"])
         tv, dv, iv = _section(v, "target"), _section(v, "ds"), _section(v, "ik")
         source = "given in-process"
         if ds is None:
@@ -152,7 +157,16 @@ class GraspController(Node):
     # ------------------------------------------------------------------------------ inputs
 
     def _now_s(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self._clock_ns() * 1e-9
+
+    def _make_clock_ns(self) -> Callable[[], int]:
+        """The node clock in ns. ROS system time is CLOCK_REALTIME, which ``time.time_ns`` reads without
+        building two rclpy Time objects (~3 µs a read); any other clock (none today: use_sim_time is
+        refused) goes through rclpy."""
+        clock = self.get_clock()
+        if clock.clock_type == ClockType.SYSTEM_TIME:
+            return time.time_ns
+        return lambda: clock.now().nanoseconds
 
     def _publish_gripper(self, values: list[float]) -> None:
         self._gripper_pub.publish(Float64MultiArray(data=[float(x) for x in values]))
@@ -183,6 +197,7 @@ class GraspController(Node):
     def _on_params_changed(self, changed: set[str]) -> None:
         v = self.params.values
         dv, iv, tv = _section(v, "ds"), _section(v, "ik"), _section(v, "target")
+        self._monitor_decimation = int(v["monitor_decimation"])
         self.ds.config = DsConfig.from_values(dv)
         self.ik.reconfigure(ikp.ik_config_from(iv), ikp.dls_config_from(iv), ikp.workspace_from(iv))
         if any(n.startswith("target.") for n in changed):
@@ -198,7 +213,8 @@ class GraspController(Node):
             return
         wall = time.perf_counter()
         self.stats.start(wall)
-        now_s = self._now_s()
+        now_ns = self._clock_ns()  # the one clock read of the tick: decisions and monitoring stamps
+        now_s = now_ns * 1e-9
         target_step = self.target.step(now_s)
         if target_step.went_stale:  # as target_node: the target stops moving
             self.ds.on_target_twist(now_s, self._base, np.zeros(3), np.zeros(3))
@@ -208,8 +224,8 @@ class GraspController(Node):
             self.ik.on_target(now_s, self._base, pred.p_grasp_base, pred.q_grasp_base)
             self.ik.on_target_twist(now_s, pred.v_grasp_base, pred.omega_grasp_base)
         pose = self.ik.measure()  # FK + Jacobian once per tick, shared with the IK step
-        if pose is not None:
-            self.ds.on_ee_pose(now_s, self._base, *pose)
+        if pose is not None:  # computed here from checked joint states: not validated again as a message
+            self.ds.on_measured_ee_pose(now_s, *pose)
         ds_out = self.ds.step(now_s)
         self.ik.on_twist(now_s, self._base, now_s, ds_out.twist_base[:3], ds_out.twist_base[3:])
         out = self.ik.step(now_s)
@@ -224,17 +240,18 @@ class GraspController(Node):
         self._state = state
         self.status.set(state.value, reason)
         self.status.tick()
-        if self.stats.ticks % self.params["monitor_decimation"] == 0:
-            self._publish_monitoring(ds_out.twist_base, pose)
+        if self.stats.ticks % self._monitor_decimation == 0:
+            self._publish_monitoring(ds_out.twist_base, pose, now_ns)
         self.stats.done(time.perf_counter() - wall)
 
-    def _publish_monitoring(self, twist: np.ndarray, pose: tuple[np.ndarray, np.ndarray] | None) -> None:
-        stamp = self.get_clock().now().to_msg()
-        self._twist_msg.header.stamp = stamp
+    def _publish_monitoring(self, twist: np.ndarray, pose: tuple[np.ndarray, np.ndarray] | None,
+                            now_ns: int) -> None:
+        """Twist and TCP pose, stamped with the tick's clock read (the messages are preallocated)."""
+        for stamp in (self._twist_msg.header.stamp, self._ee_msg.header.stamp):
+            stamp.sec, stamp.nanosec = divmod(now_ns, 1_000_000_000)
         fill_twist(self._twist_msg.twist, twist[:3], twist[3:])
         self._pub_twist.publish(self._twist_msg)
         if pose is not None:
-            self._ee_msg.header.stamp = stamp
             fill_pose(self._ee_msg.pose, *pose)
             self._pub_ee.publish(self._ee_msg)
 
