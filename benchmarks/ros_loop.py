@@ -61,6 +61,7 @@ QUIET_RAD_S = 0.0005
 QUIET_S = 0.03
 IGNORED_COMMANDS = "/bench/ignored_commands"
 PING_TOPIC, PONG_TOPIC = "/bench/ping", "/bench/pong"
+_CHILD_SECTIONS = False  # --sections: grasp_controller children time their tick by section
 CONTROL_NODES = ("target_node", "ds_node", "ik_node", "grasp_controller")
 # The arm must not close the gripper, and does not follow (it is held still on purpose).
 _IK_BENCH = {"gripper_backend": "none", "grasp_dwell_s": 10.0, "follow_timeout_s": 10.0}
@@ -73,32 +74,38 @@ _DS_BENCH = {"use_target_twist": False, "standoff_m": 0.0}
 
 
 class TickLog:
-    """Start times and durations (s, perf_counter = CLOCK_MONOTONIC) of a callback; preallocated."""
+    """Start times, durations (s, perf_counter = CLOCK_MONOTONIC) and the thread's CPU time (s,
+    ``thread_time``) of a callback; preallocated. Wall minus CPU: the time the tick was not running
+    (preempted by another process or thread, or waiting for the GIL)."""
 
     def __init__(self, capacity: int) -> None:
         self.start = np.zeros(capacity)
         self.duration = np.zeros(capacity)
+        self.cpu = np.zeros(capacity)
         self.n = 0
 
-    def add(self, t0: float, dt: float) -> None:
+    def add(self, t0: float, dt: float, cpu: float = math.nan) -> None:
         i = self.n
         if i < len(self.start):
             self.start[i] = t0
             self.duration[i] = dt
+            self.cpu[i] = cpu
             self.n = i + 1
 
 
 def _instrument(cls: type, method: str, log: TickLog) -> None:
     """Time every call of ``cls.method`` (patched on the class before the node binds it to a timer)."""
     original = getattr(cls, method)
-    clock = time.perf_counter
+    clock, cpu_clock = time.perf_counter, time.thread_time
 
     def timed(self: Any, *args: Any) -> Any:
+        c0 = cpu_clock()
         t0 = clock()
         try:
             return original(self, *args)
         finally:
-            log.add(t0, clock() - t0)
+            t1 = clock()
+            log.add(t0, t1 - t0, cpu_clock() - c0)
 
     setattr(cls, method, timed)
 
@@ -162,6 +169,8 @@ def child_main(argv: list[str]) -> int:
     parser.add_argument("--cpus", default="")
     parser.add_argument("--stats-out", type=Path)
     parser.add_argument("--spin-timeout", type=float, help="spin_once timeout (s); default realtime.spin_timeout_s")
+    parser.add_argument("--sections", action="store_true",
+                        help="grasp_controller: CPU time (thread_time) per tick section, printed at the end")
     ros_args = argv[argv.index("--") + 1:] if "--" in argv else []
     args = parser.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
 
@@ -182,6 +191,13 @@ def child_main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     node = _node_factory(args.child, log)()
+    sections = None
+    if args.sections and args.child == "grasp_controller":
+        sections = _Sections(clock=time.thread_time)
+        for obj, attr, lab in _composed_sections(node):
+            if obj is not None and callable(getattr(obj, attr, None)):
+                sections.wrap(obj, attr, lab)
+        sections.active = True
     cpus = realtime.parse_cpus(args.cpus) if args.cpus else None
     freeze = args.gc == "freeze"
     prepared = realtime.prepare_process(node.get_logger(), args.rt_priority, cpus, freeze_gc=freeze,
@@ -197,9 +213,15 @@ def child_main(argv: list[str]) -> int:
         on_shutdown = getattr(node, "on_shutdown", None)
         if on_shutdown is not None and rclpy.ok():
             on_shutdown()
+        if sections is not None and log.n:
+            n_ticks = log.n
+            print("tick sections, CPU µs per tick over the whole run: " + ", ".join(
+                f"{k} {v / n_ticks * 1e6:.1f}" for k, v in sections.current.items()) +
+                f"; tick CPU mean {np.mean(log.cpu[: log.n]) * 1e6:.1f}", flush=True)  # fmt: skip
         if args.stats_out is not None:
             pauses = np.array(gc_log.pauses()).reshape(-1, 3)
-            np.savez(args.stats_out, start=log.start[: log.n], duration=log.duration[: log.n], gc=pauses,
+            np.savez(args.stats_out, start=log.start[: log.n], duration=log.duration[: log.n],
+                     cpu=log.cpu[: log.n], gc=pauses,
                      executor=realtime.executor_name(executor), refused=json.dumps(prepared.refused))
         executor.shutdown(timeout_sec=1.0)
         node.destroy_node()
@@ -359,12 +381,42 @@ def _proc_cpu_s(pid: int) -> float:
     return (int(fields_[11]) + int(fields_[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _window_stats(start: np.ndarray, duration: np.ndarray, t0: float, t1: float, period_s: float) -> dict:
+def _proc_threads(pid: int) -> dict[str, float]:
+    """Per thread of a process: CPU s (utime + stime) and the main thread's involuntary context switches."""
+    out: dict[str, float] = {}
+    tck = os.sysconf("SC_CLK_TCK")
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            f = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        out[task.name] = (int(f[11]) + int(f[12])) / tck
+    try:
+        for line in Path(f"/proc/{pid}/task/{pid}/status").read_text().splitlines():
+            if line.startswith("nonvoluntary_ctxt_switches"):
+                out["main_involuntary"] = float(line.split()[1])
+    except OSError:
+        pass
+    return out
+
+
+def _thread_split(before: dict[str, float], after: dict[str, float], pid: int, window_s: float) -> dict[str, float]:
+    """% of one core used by the main (executor, Python callbacks) thread and by all the others (DDS)."""
+    main = str(pid)
+    other = sum(v - before.get(k, 0.0) for k, v in after.items() if k not in (main, "main_involuntary"))
+    return {"main_pct": 100.0 * (after.get(main, 0.0) - before.get(main, 0.0)) / window_s,
+            "other_pct": 100.0 * other / window_s,
+            "involuntary_per_s": (after.get("main_involuntary", 0.0) - before.get("main_involuntary", 0.0)) / window_s}
+
+
+def _window_stats(start: np.ndarray, duration: np.ndarray, t0: float, t1: float, period_s: float,
+                  cpu: np.ndarray | None = None) -> dict:
     sel = (start >= t0) & (start <= t1)
     s, d = start[sel], duration[sel]
+    c = cpu[sel] if cpu is not None and len(cpu) == len(start) else np.full(len(s), math.nan)
     if len(s) < 2:
         return {"ticks": len(s), "missed_pct": 100.0, "late_pct": 100.0, "p50_us": math.nan,
-                "p99_us": math.nan, "max_us": math.nan}  # fmt: skip
+                "p99_us": math.nan, "max_us": math.nan, "cpu_p50_us": math.nan}  # fmt: skip
     expected = round((s[-1] - s[0]) / period_s) + 1
     missed = max(0, expected - len(s))
     late = int(np.sum(np.diff(s) > 1.5 * period_s))
@@ -372,7 +424,8 @@ def _window_stats(start: np.ndarray, duration: np.ndarray, t0: float, t1: float,
         "ticks": len(s), "expected": expected, "missed": missed,
         "missed_pct": 100.0 * missed / expected, "late_pct": 100.0 * late / (len(s) - 1),
         "p50_us": float(np.median(d) * 1e6), "p99_us": float(np.percentile(d, 99) * 1e6),
-        "max_us": float(d.max() * 1e6),
+        "max_us": float(d.max() * 1e6), "cpu_p50_us": float(np.median(c) * 1e6),
+        "off_cpu_p50_us": float(np.median(d - c) * 1e6),
     }  # fmt: skip
 
 
@@ -419,6 +472,8 @@ def _child_cmd(kind: str, s: Setting, stats: Path | None, ros_args: list[str], c
         cmd += ["--stats-out", str(stats)]
     if s.spin_timeout_s is not None:
         cmd += ["--spin-timeout", str(s.spin_timeout_s)]
+    if _CHILD_SECTIONS and kind == "grasp_controller":
+        cmd += ["--sections"]
     return [*cmd, "--", "--ros-args", *ros_args]
 
 
@@ -509,6 +564,7 @@ def run_setting(s: Setting, model: Path, seconds: float, work: Path, bottle: tup
         load = os.getloadavg()
         t0 = time.perf_counter()
         cpu0 = {n: _proc_cpu_s(p.pid) for n, p in procs.items()}
+        threads0 = {n: _proc_threads(procs[n].pid) for n in stats_files}
         # The round trip (~1 s of pings), then the steps for the rest of the window.
         n_ping = max(20, int(seconds * 15))
         for _ in range(n_ping):
@@ -519,6 +575,8 @@ def run_setting(s: Setting, model: Path, seconds: float, work: Path, bottle: tup
         probe.stepping = False
         t1 = time.perf_counter()
         cpu1 = {n: _proc_cpu_s(p.pid) for n, p in procs.items()}
+        result["threads"] = {n: _thread_split(threads0[n], _proc_threads(procs[n].pid), procs[n].pid, t1 - t0)
+                             for n in stats_files}
         result["load"] = load
         result["cpu_pct"] = {n: 100.0 * (cpu1[n] - cpu0[n]) / (t1 - t0) for n in procs}
         result["probe"] = probe.result
@@ -553,7 +611,8 @@ def run_setting(s: Setting, model: Path, seconds: float, work: Path, bottle: tup
                              "p99_us": float(np.percentile(d, 99) * 1e6) if len(d) else math.nan,
                              "max_us": float(d.max() * 1e6) if len(d) else math.nan}  # fmt: skip
         else:
-            entry["tick"] = _window_stats(data["start"], data["duration"], t0, t1, period)
+            entry["tick"] = _window_stats(data["start"], data["duration"], t0, t1, period,
+                                          data["cpu"] if "cpu" in data.files else None)
         result["nodes"][name] = entry
     return result
 
@@ -565,17 +624,18 @@ class _Sections:
     """Wall time per named section of one tick (instance attributes wrapped; nested calls count once, in
     the outermost section; only while :attr:`active`)."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Any = time.perf_counter) -> None:
         self.current: dict[str, float] = {}
         self.samples: dict[str, list[float]] = {}
         self.active = False
         self._depth = 0
+        self._clock = clock
 
     def wrap(self, obj: Any, attr: str, label: str) -> None:
         original = getattr(obj, attr)
         self.current[label] = 0.0
         self.samples[label] = []
-        clock = time.perf_counter
+        clock = self._clock
 
         def timed(*args: Any, **kwargs: Any) -> Any:
             if not self.active or self._depth:
@@ -599,6 +659,32 @@ class _Sections:
         for k in self.samples:
             self.samples[k] = []
             self.current[k] = 0.0
+
+
+def _composed_sections(gcn: Any) -> tuple[tuple[Any, str, str], ...]:
+    """(object, method, label) of the sections of one grasp_controller tick."""
+    return (
+        (gcn.target, "step", "target.step (staleness)"), (gcn.ik, "measure", "ik.measure (FK + Jacobian)"),
+        (gcn.ds, "on_ee_pose", "ds.on_ee_pose"), (gcn.ds, "on_measured_ee_pose", "ds.on_measured_ee_pose"),
+        (gcn.ds, "step", "ds.step (DS twist)"),
+        (gcn.ik, "on_twist", "ik.on_twist"), (gcn.ik, "step", "ik.step (supervisor + DLS)"),
+        (gcn._cmd_pub, "publish", "publish command"),
+        (getattr(gcn, "_status_pub", None), "publish", "publish status"),
+        (getattr(gcn, "status", None), "tick", "status (StatusReporter.tick)"),
+        (gcn, "_publish_monitoring", "publish twist + TCP pose"), (gcn, "_now_s", "clock reads"),
+        (gcn.stats, "start", "loop stats"))  # fmt: skip
+
+
+#: the sections are timed one tick per period, as the control timer runs it: back to back (hot caches, no
+#: other thread in between) the same tick costs ~1/1.3-1/1.5 of that (benchmarks/tick_cost.py --gap)
+PROFILE_PERIOD_S = 0.001
+
+
+def _paced(one: Any, i: int, period_s: float) -> float:
+    """``one(i)`` after sleeping to the next multiple of ``period_s`` (the feed runs before the sleep)."""
+    now = time.perf_counter()
+    time.sleep(max(0.0, period_s - (now % period_s)))
+    return one(i)
 
 
 def profile_ticks(model: Path, n: int) -> dict[str, Any]:
@@ -634,15 +720,7 @@ def profile_ticks(model: Path, n: int) -> dict[str, Any]:
         js = JointState(name=list(UR_JOINT_NAMES), velocity=[0.0] * 6)
         vicon = make_pose_stamped("map", gcn.get_clock().now().to_msg(), p_WO + np.array([0, 0.05, 0]), q_WO)
         layout = {
-            "grasp_controller": (gcn, (
-                (gcn.target, "step", "target.step (staleness)"), (gcn.ik, "measure", "ik.measure (FK + Jacobian)"),
-                (gcn.ds, "on_ee_pose", "ds.on_ee_pose"), (gcn.ds, "step", "ds.step (DS twist)"),
-                (gcn.ik, "on_twist", "ik.on_twist"), (gcn.ik, "step", "ik.step (supervisor + DLS)"),
-                (gcn._cmd_pub, "publish", "publish command"),
-                (getattr(gcn, "_status_pub", None), "publish", "publish status"),
-                (getattr(gcn, "status", None), "tick", "status (StatusReporter.tick)"),
-                (gcn, "_publish_monitoring", "publish twist + TCP pose"), (gcn, "_now_s", "clock reads"),
-                (gcn.stats, "start", "loop stats"))),
+            "grasp_controller": (gcn, _composed_sections(gcn)),
             "ik_node": (ik, (
                 (ik.supervisor, "step", "supervisor.step (FK + Jacobian + DLS)"),
                 (ik, "_publish_command", "publish command"), (ik, "_publish_ee_pose", "publish TCP pose"),
@@ -690,7 +768,7 @@ def profile_ticks(model: Path, n: int) -> dict[str, Any]:
                 time.sleep(0.0005)
             sections.clear()
             tracked[0] = 0
-            times = np.array([one(300 + i) for i in range(n)])
+            times = np.array([_paced(one, 300 + i, PROFILE_PERIOD_S) for i in range(n)])
             sections_us = {k: float(np.mean(v) * 1e6) for k, v in sections.samples.items()}
             tracked[0] = 0
             gc.collect()
@@ -801,17 +879,21 @@ def render(results: list[dict], profile: dict, started: tuple, ended: tuple, cmd
         "",
         "Missed: periods without a tick; late: ticks > 1.5 periods after the previous one; tick: wall time of "
         "the timer callback (grasp_controller: target + FK + DS + IK + publishing; ds_node: DS + publish; "
-        "ik_node: FK + IK + publish; target_node: its Vicon callback). CPU: % of one core over the window.",
+        "ik_node: FK + IK + publish; target_node: its Vicon callback); *tick CPU*: the CPU time of the same callback "
+        "(`thread_time`), so wall − CPU is time the tick was not running (preempted, or waiting for the GIL). "
+        "CPU: % of one core over the window; *main / other threads*: the executor thread (every Python "
+        "callback) and the rest (Fast DDS, the timer's wait); *preempted /s*: the main thread's involuntary "
+        "context switches per second.",
         "",
-        "| setting | load | node | ticks | missed | late | tick p50 µs | p99 µs | max µs | GC pauses (max µs) "
-        "| CPU % |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| setting | load | node | ticks | missed | late | tick p50 µs | p99 µs | max µs | tick CPU p50 µs "
+        "| GC pauses (max µs) | CPU % | main / other threads % | preempted /s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         s = r["setting"]
         label = _label(s)
         if "error" in r:
-            lines.append(f"| {label} | – | – | {r['error']} | | | | | | | |")
+            lines.append(f"| {label} | – | – | {r['error']} | | | | | | | | | | |")
             continue
         first = True
         for name in ("grasp_controller", "target_node", "ds_node", "ik_node"):
@@ -819,19 +901,22 @@ def render(results: list[dict], profile: dict, started: tuple, ended: tuple, cmd
                 continue
             e = r["nodes"][name]
             if e is None:
-                lines.append(f"| {label if first else ''} | | {name} | no figures (crashed?) | | | | | | | |")
+                lines.append(f"| {label if first else ''} | | {name} | no figures (crashed?) | | | | | | | | | | |")
                 continue
             t, g = e["tick"], e["gc"]
             missed = f"{t['missed_pct']:.2f} %" if "missed" in t else "(event)"
             late = f"{t['late_pct']:.2f} %" if "late_pct" in t else ""
+            th = r.get("threads", {}).get(name)
+            split = f"{th['main_pct']:.0f} / {th['other_pct']:.0f}" if th else "–"
+            pre = f"{th['involuntary_per_s']:.0f}" if th else "–"
             lines.append(
                 f"| {label if first else ''} | {r['load'][0]:.2f} | {name} | {t['ticks']} | {missed} | {late} | "
-                f"{_fmt(t['p50_us'])} | {_fmt(t['p99_us'])} | {_fmt(t['max_us'])} | {g['count']} ({g['max_us']:.0f}) | "
-                f"{r['cpu_pct'][name]:.0f} |"
+                f"{_fmt(t['p50_us'])} | {_fmt(t['p99_us'])} | {_fmt(t['max_us'])} | {_fmt(t.get('cpu_p50_us'))} | "
+                f"{g['count']} ({g['max_us']:.0f}) | {r['cpu_pct'][name]:.0f} | {split} | {pre} |"
             )
             first = False
-        lines.append(f"| | | ur5e_sim / echo | | | | | | | | {r['cpu_pct']['ur5e_sim']:.0f} / "
-                     f"{r['cpu_pct']['echo']:.0f} |")
+        lines.append(f"| | | ur5e_sim / echo | | | | | | | | | {r['cpu_pct']['ur5e_sim']:.0f} / "
+                     f"{r['cpu_pct']['echo']:.0f} | | |")
     from coupled_ds_ros.ros.realtime import GC_GEN0_THRESHOLD
 
     lines += ["", "## Real-time knobs on this machine", ""]
@@ -918,7 +1003,9 @@ def render(results: list[dict], profile: dict, started: tuple, ended: tuple, cmd
         lines += ["", "## `make demo` with one core busy", "", demo["text"]]
     lines += ["", "## One tick taken apart", "",
               "In-process, inputs fed straight into the callbacks (a new joint sample every tick, so FK runs "
-              "every tick; a Vicon pose every tick for grasp_controller), timed with perf_counter around each "
+              "every tick; a Vicon pose every tick for grasp_controller), one tick per 1 ms period as the timer "
+              "runs it (back to back, with hot caches, the same tick costs ~1/1.3-1/1.5 of that: "
+              "`benchmarks/tick_cost.py --gap`), timed with perf_counter around each "
               "call (sections) and with cProfile (functions; cProfile's own overhead inflates these, "
               "compare within the column). *Left for the GC*: GC-tracked objects a tick leaves alive (growth of "
               "the gen-0 count with the collector off; 0: reference counting frees everything a tick makes, and "
@@ -995,11 +1082,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", nargs="*", help="setting names to run (default: all)")
     parser.add_argument("--no-demo", action="store_true", help="skip the make-demo-with-a-busy-core run")
     parser.add_argument("--no-profile", action="store_true")
+    parser.add_argument("--sections", action="store_true",
+                        help="grasp_controller children log their tick's CPU time by section (their .log)")
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "ros_loop.md")
     parser.add_argument("--wait-load", type=float, default=1.5,
                         help="first wait (up to --wait-max s) for the 1-min load average to fall below this")
     parser.add_argument("--wait-max", type=float, default=180.0)
     args = parser.parse_args(argv)
+    global _CHILD_SECTIONS
+    _CHILD_SECTIONS = args.sections
     waited = time.monotonic()
     while os.getloadavg()[0] >= args.wait_load and time.monotonic() - waited < args.wait_max:
         print(f"load {os.getloadavg()[0]:.2f} ≥ {args.wait_load}: waiting", flush=True)
@@ -1040,7 +1131,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             w = _worst(r)
             lat = r["probe"].latency_s
-            print(f"  missed {w.get('missed_pct', math.nan):.2f} %, tick p50 {w.get('p50_us', math.nan):.0f} µs, "
+            print(f"  missed {w.get('missed_pct', math.nan):.2f} %, tick p50 {w.get('p50_us', math.nan):.0f} µs "
+                  f"(CPU {w.get('cpu_p50_us', math.nan):.0f} µs), threads {r.get('threads')}, "
                   f"latency p50 {_ms(lat, 50)} ms p99 {_ms(lat, 99)} ms ({len(lat)}), rtt p50 "
                   f"{_ms(r['probe'].rtt_s, 50)} ms, cpu {({k: round(v) for k, v in r['cpu_pct'].items()})}",
                   flush=True)  # fmt: skip
