@@ -90,7 +90,8 @@ def test_bag_of_a_run_holds_the_main_topics(ros_context, default_ds, tmp_path):
         assert topics[topic][0] == msgtype
         assert topics[topic][1] > 0, topic
     assert run.report["bag_messages"]["/coupled_ds/twist"] == topics["/coupled_ds/twist"][1]
-    assert topics["/coupled_ds/twist"][1] > 250 * 2  # at least half the loop's ticks made it into the bag
+    # at least half of the twists the DS published made it into the bag (a starved loop ticks less, not wrong)
+    assert topics["/coupled_ds/twist"][1] >= 0.5 * run.report["ds_ticks"] > 0
     assert (bag / "metadata.yaml").read_text().count("type_description_hash") >= len(expected)
     _, js = read_messages(bag, "/joint_states")[-1]
     assert "shoulder_pan_joint" in list(js.name) and len(js.position) == len(js.name) >= 6

@@ -181,7 +181,7 @@ def test_ros2_launch_by_package_name_grasps_and_one_ctrl_c_ends_every_node_clean
         for _ in range(40):
             ex.spin_once(timeout_sec=0.02)
         assert echoed[1] == "GRASPED", f"echo printed {echoed[1]} after the grasp"  # GRASPED holds
-        _interrupt_twice(proc)
+        os.killpg(proc.pid, signal.SIGINT)  # one Ctrl-C (a second one inside on_shutdown: test_runtime.py)
         end = time.monotonic() + 60.0
         while time.monotonic() < end and proc.poll() is None:
             ex.spin_once(timeout_sec=0.05)
