@@ -13,8 +13,9 @@ median per round and their ratio to the first variant, median over the rounds.
 
 Variants: ``reference`` is :func:`reference_tick` (the tick as it was before issue 14's optimisation,
 kept here so that the comparison is in one process, and so that the equivalence test can replay it) with
-the numpy DLS; ``optimised tick, numpy DLS`` is ``GraspController._tick`` with the numpy DLS;
-``optimised`` is ``GraspController._tick`` with the compiled DLS (core/dls_kernel.py). ``--paced``: one
+the numpy DLS and DS frame maths; ``optimised tick, numpy DLS`` is ``GraspController._tick`` with those;
+``optimised`` is ``GraspController._tick`` with the compiled DLS (core/dls_kernel.py) and DS frame maths
+(core/ds_step_kernel.py). ``--paced``: one
 tick per period, sleeping between (as the timer runs it: the caches are colder than back to back).
 ``--profile``: cProfile of the optimised tick; ``--sections``: CPU per section of the reference tick;
 ``--gap``: the reference tick back to back vs paced.
@@ -342,14 +343,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.gap:
             return _gap(ref, feed, args.ticks, args.rounds, 1.0 / args.rate_hz)
         if args.sections:
-            ref.ik.controller.compiled = False
+            ref.ik.controller.compiled = ref.ds.compiled = False
             _sections(ref, feed, args.ticks * args.rounds, period_s)
             return _sections(opt, feed, args.ticks * args.rounds, period_s, optimised=True)
-        ref.ik.controller.compiled = False  # the numpy DLS, as before
+        ref.ik.controller.compiled = ref.ds.compiled = False  # the numpy DLS and DS frame maths, as before
         mid = build(ctx, ds, args.rate_hz, {"monitor_decimation": args.decimation})
-        mid.ik.controller.compiled = False
+        mid.ik.controller.compiled = mid.ds.compiled = False
         variants = [Variant("reference", ref, lambda: reference_tick(ref)),
-                    Variant("optimised tick, numpy DLS", mid, mid._tick), Variant("optimised", opt, opt._tick)]
+                    Variant("optimised tick, numpy DLS + DS", mid, mid._tick), Variant("optimised", opt, opt._tick)]
         res = compare(variants, feed, args.ticks, args.rounds, period_s=period_s)
         print(f"{args.rounds} rounds × {args.ticks} ticks per variant, interleaved, {args.rate_hz:g} Hz inputs; "
               f"optimised with monitor_decimation {args.decimation}")

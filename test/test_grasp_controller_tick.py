@@ -2,9 +2,10 @@
 
 ``benchmarks/tick_cost.py`` keeps the tick as it was (``reference_tick``: rclpy clock reads, the FK pose
 validated as a message, monitoring every tick) beside the node's own ``_tick`` (one clock read, the FK pose
-stored as computed, monitoring decimated, the compiled DLS). Both nodes get the same synthetic inputs on one
-fake clock: tracking a slowly moving bottle, a Vicon dropout long enough for the target to go stale, the
-bottle back. Every tick's command must agree to 1e-12 rad/s and the states must be the same.
+stored as computed, monitoring decimated, the compiled DS frame maths and DLS). Both nodes get the same
+synthetic inputs on one fake clock: tracking a bottle circling at 5 cm/s (stand-off and feedforward on), a
+Vicon dropout long enough for the target to go stale, the bottle back. Every tick's command must agree to
+1e-12 rad/s and the states must be the same.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ def test_the_optimised_tick_gives_the_reference_commands(ros_context, default_ds
     opt = tc.build(ros_context, default_ds, 1000.0, {"monitor_decimation": 10})
     try:
         ref.ik.controller.compiled = False  # the numpy DLS (SVD) as before
-        assert opt.ik.controller.compiled == dls_kernel.HAVE_KERNEL
+        ref.ds.compiled = False  # the numpy frame maths around the DS kernel as before
+        assert opt.ik.controller.compiled == dls_kernel.HAVE_KERNEL == opt.ds.compiled
         for node in (ref, opt):
             node._clock_ns = lambda: now_ns[0]
         feed = tc.make_feed()

@@ -40,8 +40,9 @@ import numpy as np
 from coupled_ds_ros.control.config import FromValues
 from coupled_ds_ros.control.inputs import check_frame, check_pose, is_fresh
 from coupled_ds_ros.control.state import State
+from coupled_ds_ros.core import ds_step_kernel
 from coupled_ds_ros.core import quaternion as quat
-from coupled_ds_ros.core.coupled_ds import CoupledDS, limit_twist
+from coupled_ds_ros.core.coupled_ds import CoupledDS, TwistEvaluator, limit_twist
 from coupled_ds_ros.core.frames import pose_in_grasp_frame, twist_to_base
 
 
@@ -90,6 +91,11 @@ class DsController:
         self.ds = ds
         self.config = config or DsConfig()
         self._evaluate = ds.evaluator()
+        #: the frame maths around the DS kernel as one compiled call (False: the numpy path; tests compare)
+        self.compiled = ds_step_kernel.HAVE_KERNEL
+        self._twist_buf, self._rel_buf = np.zeros(6), np.zeros(7)
+        if self.compiled and type(self._evaluate) is TwistEvaluator:
+            ds_step_kernel.warm(self._evaluate._args)  # compiled or loaded from the cache now, not in a tick
         self._target: _Pose | None = None
         self._target_rx_s: float | None = None
         self._target_twist = (np.zeros(3), np.zeros(3))
@@ -146,7 +152,8 @@ class DsController:
         if reason is not None:
             self.rejected["target_twist"] += 1
             return reason
-        self._target_twist, self._target_twist_rx_s = (np.asarray(v, float), np.asarray(w, float)), now_s
+        self._target_twist = (np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(w, dtype=float))
+        self._target_twist_rx_s = now_s
         return None
 
     def on_ee_pose(self, now_s: float, frame_id: str, p: np.ndarray, q_wxyz: np.ndarray) -> str | None:
@@ -216,6 +223,8 @@ class DsController:
         p_G, q_G = self._target
         p_E, q_E = self._ee
         standoff = self._standoff(now_s)
+        if self.compiled and type(self._evaluate) is TwistEvaluator:
+            return self._step_compiled(now_s, p_G, q_G, p_E, q_E, float(standoff))
         p_A = p_G - _standoff_offset(q_G, standoff) if standoff > 0.0 else p_G  # the attractor
         x_rel, q_rel = pose_in_grasp_frame(p_E, q_E, p_A, q_G)
         twist_rel, _ = limit_twist(self._evaluate(x_rel, q_rel), c.max_linear_speed_m_s, c.max_angular_speed_rad_s)
@@ -230,6 +239,32 @@ class DsController:
             self._evaluate.reset()
             return self._hold(State.FAULT, "DS produced a non-finite twist")
         self.last_relative_pose = (x_rel, q_rel)
+        if standoff > 0.0:
+            return DsOutput(twist, State.TRACKING, f"holding {standoff * 1000:.0f} mm behind the moving target")
+        near = (math.sqrt(float(x_rel @ x_rel)) <= c.converged_position_m
+                and float(quat.angle(q_rel)) <= c.converged_orientation_rad)  # fmt: skip
+        return DsOutput(twist, State.CONVERGED, "at the grasp pose") if near else DsOutput(twist, State.TRACKING, "")
+
+    def _step_compiled(self, now_s: float, p_G: np.ndarray, q_G: np.ndarray, p_E: np.ndarray, q_E: np.ndarray,
+                       standoff: float) -> DsOutput:
+        """The rest of :meth:`_step` as one compiled call (core/ds_step_kernel.py: the same formulas)."""
+        c = self.config
+        ev = self._evaluate
+        ff = bool(c.use_target_twist and is_fresh(self._target_twist_rx_s, now_s, c.target_timeout_s))
+        v_G, w_G = self._target_twist
+        twist, rel = self._twist_buf, self._rel_buf
+        total = ds_step_kernel.ds_step(
+            p_E, q_E, p_G, q_G, standoff, ev._args, -1.0 if ev._fresh else ev._hysteresis, ev._e_prev, ev._e_out,
+            ev.latent_position, ev._out, float(c.max_linear_speed_m_s), float(c.max_angular_speed_rad_s), ff, v_G,
+            w_G, float(c.max_feedforward_linear_m_s), float(c.max_feedforward_angular_rad_s), twist, rel)  # fmt: skip
+        ev._e_prev[:] = ev._e_out
+        ev._fresh = False
+        if not math.isfinite(total):
+            self._evaluate.reset()
+            return self._hold(State.FAULT, "DS produced a non-finite twist")
+        x_rel, q_rel = rel[:3].copy(), rel[3:].copy()
+        self.last_relative_pose = (x_rel, q_rel)
+        twist = twist.copy()
         if standoff > 0.0:
             return DsOutput(twist, State.TRACKING, f"holding {standoff * 1000:.0f} mm behind the moving target")
         near = (math.sqrt(float(x_rel @ x_rel)) <= c.converged_position_m

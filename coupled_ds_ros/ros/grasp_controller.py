@@ -42,8 +42,6 @@ from coupled_ds_ros.ros import target_params as tgp
 from coupled_ds_ros.ros.conversions import (
     fill_pose,
     fill_twist,
-    make_pose_stamped,
-    make_twist_stamped,
     pose_to_arrays,
     stamp_to_s,
     transform_to_arrays,
@@ -124,6 +122,8 @@ class GraspController(Node):
         self.last_command = np.zeros(len(iv["joint_names"]))
         self._pub_target = self.create_publisher(PoseStamped, io.TARGET_TOPIC, 10)
         self._pub_target_twist = self.create_publisher(TwistStamped, io.TARGET_TWIST_TOPIC, 10)
+        self._target_msg, self._target_twist_msg = PoseStamped(), TwistStamped()
+        self._target_msg.header.frame_id = self._target_twist_msg.header.frame_id = self._base
         self._pub_twist = self.create_publisher(TwistStamped, io.TWIST_TOPIC, 10)
         self._twist_msg = TwistStamped()
         self._twist_msg.header.frame_id = self._base
@@ -175,7 +175,8 @@ class GraspController(Node):
         self.target.source_fault = self.ds.source_fault = self.ik.source_fault = reason
 
     def _on_vicon(self, header: Header, p_WO: np.ndarray, q_WO: np.ndarray) -> None:
-        now_s = self._now_s()
+        now_ns = self._clock_ns()  # one clock read: decisions and the stamps of the two monitoring messages
+        now_s = now_ns * 1e-9
         result = self.target.on_pose(now_s, header.frame_id, stamp_to_s(header.stamp), p_WO, q_WO)
         if not result.accepted:
             self.get_logger().warning(f"Vicon pose dropped: {result.reason.value}", throttle_duration_sec=1.0)
@@ -185,9 +186,13 @@ class GraspController(Node):
         self.ds.on_target_twist(now_s, self._base, v, w)
         self.ik.on_target(now_s, self._base, p, q)
         self.ik.on_target_twist(now_s, v, w)
-        stamp = self.get_clock().now().to_msg()
-        self._pub_target.publish(make_pose_stamped(self._base, stamp, p, q))
-        self._pub_target_twist.publish(make_twist_stamped(self._base, stamp, v, w))
+        target, twist = self._target_msg, self._target_twist_msg  # preallocated, filled in place
+        for stamp in (target.header.stamp, twist.header.stamp):
+            stamp.sec, stamp.nanosec = divmod(now_ns, 1_000_000_000)
+        fill_pose(target.pose, p, q)
+        fill_twist(twist.twist, v, w)
+        self._pub_target.publish(target)
+        self._pub_target_twist.publish(twist)
 
     def _on_joint_state(self, msg: JointState) -> None:
         reason = self.ik.on_joint_state(self._now_s(), msg.name, msg.position, stamp_to_s(msg.header.stamp))
