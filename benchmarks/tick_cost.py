@@ -274,8 +274,10 @@ def _sections(node: Any, feed: Feed, ticks: int, period_s: float, optimised: boo
                              (ik, "_check_following", "ik: follow check"), (ik.workspace, "outside", "ik: outside"),
                              (ik, "_target_at_rest", "ik: at rest"), (ik.monitor, "update_pose", "ik: converged?"),
                              (ik.workspace, "limit", "ik: workspace limit"), (ik.controller, "solve", "ik: DLS"),
-                             (ik, "_command", "ik: command")):  # fmt: skip
-        wrap(obj, attr, label)
+                             (ik, "_command", "ik: command"),
+                             (getattr(ik, "clearance", None), "limit", "ik: link clearance")):  # fmt: skip
+        if obj is not None:
+            wrap(obj, attr, label)
     v = Variant("optimised", node, node._tick) if optimised else Variant("reference", node,
                                                                           lambda: reference_tick(node))
     run_block(v, feed, 400, period_s)
