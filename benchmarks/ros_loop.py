@@ -184,6 +184,8 @@ def child_main(argv: list[str]) -> int:
     parser.add_argument("--spin-timeout", type=float, help="spin_once timeout (s); default realtime.spin_timeout_s")
     parser.add_argument("--sections", action="store_true",
                         help="grasp_controller: CPU time (thread_time) per tick section, printed at the end")
+    parser.add_argument("--rt-main-only", action="store_true",
+                        help="SCHED_FIFO / CPU pinning for the main thread only (and threads it creates later)")
     parser.add_argument("--reference-tick", action="store_true",
                         help="grasp_controller: the tick before issue 14's savings (numpy DLS and DS frame maths, "
                              "rclpy clock reads, monitoring every tick)")
@@ -221,7 +223,8 @@ def child_main(argv: list[str]) -> int:
     cpus = realtime.parse_cpus(args.cpus) if args.cpus else None
     freeze = args.gc == "freeze"
     prepared = realtime.prepare_process(node.get_logger(), args.rt_priority, cpus, freeze_gc=freeze,
-                                        gen0_threshold=realtime.GC_GEN0_THRESHOLD if freeze else None)
+                                        gen0_threshold=realtime.GC_GEN0_THRESHOLD if freeze else None,
+                                        all_threads=not args.rt_main_only)
     executor = realtime.make_executor(kind=args.executor)
     executor.add_node(node)
     node.get_logger().info(f"bench child: {realtime.executor_name(executor)}; {prepared.summary()}")
@@ -380,11 +383,14 @@ class Setting:
     cpus: str = ""  # control processes; the busy loop then goes to the other CPU
     spin_timeout_s: float | None = None  # None: realtime.spin_timeout_s
     reference_tick: bool = False  # grasp_controller: the tick before issue 14's savings (tick_cost.reference_tick)
+    rt_main_only: bool = False  # SCHED_FIFO / pinning for the main thread only (not the DDS and timer threads)
 
     def describe(self) -> str:
         extra = []
         if self.reference_tick:
             extra.append("reference tick")
+        if self.rt_main_only:
+            extra.append("main thread only")
         if self.executor != "events":
             extra.append(f"{self.executor} executor")
         if self.gc != "freeze":
@@ -499,6 +505,8 @@ def _child_cmd(kind: str, s: Setting, stats: Path | None, ros_args: list[str], c
         cmd += ["--sections"]
     if s.reference_tick and kind == "grasp_controller":
         cmd += ["--reference-tick"]
+    if control and s.rt_main_only:
+        cmd += ["--rt-main-only"]
     return [*cmd, "--", "--ros-args", *ros_args]
 
 
@@ -845,6 +853,7 @@ def settings(quick: bool) -> list[Setting]:
         Setting("composed-1000-idle-fifo", "composed", 1000.0, False, rt_priority=50),
         Setting("composed-1000-idle-fifo-reference", "composed", 1000.0, False, rt_priority=50,
                 reference_tick=True),
+        Setting("composed-1000-idle-fifo-main", "composed", 1000.0, False, rt_priority=50, rt_main_only=True),
         Setting("separate-500-idle-fifo", "separate", 500.0, False, rt_priority=50),
         Setting("composed-1000-busy-fifo", "composed", 1000.0, True, rt_priority=50),
         Setting("composed-1000-busy-fifo-pinned", "composed", 1000.0, True, rt_priority=50, cpus="1"),

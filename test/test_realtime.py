@@ -89,6 +89,31 @@ def test_realtime_priority_refusals_name_the_fix(monkeypatch):
     assert "not permitted" in reason and "CAP_SYS_NICE" in reason and "rtprio" in reason
 
 
+def test_priority_and_affinity_reach_every_thread_of_the_process_as_chrt_and_taskset_would(monkeypatch):
+    """The DDS receive threads and the executor's timer thread exist before prepare_process runs: a
+    priority set on the calling thread only (``sched_setscheduler(0, …)``) would leave them behind."""
+    import threading
+
+    stop = threading.Event()
+    worker = threading.Thread(target=stop.wait, daemon=True)
+    worker.start()
+    try:
+        calls: list[tuple[str, int]] = []
+        monkeypatch.setattr(os, "sched_setscheduler", lambda tid, policy, param: calls.append(("fifo", tid)))
+        monkeypatch.setattr(os, "sched_setaffinity", lambda tid, cpus: calls.append(("cpus", tid)))
+        assert realtime.set_realtime_priority(50) is None
+        assert realtime.set_cpu_affinity([0]) is None
+        tids = set(realtime.process_threads())
+        assert worker.native_id in tids and os.getpid() in tids
+        assert {t for k, t in calls if k == "fifo"} == tids == {t for k, t in calls if k == "cpus"}
+        calls.clear()
+        assert realtime.set_realtime_priority(50, all_threads=False) is None
+        assert calls == [("fifo", 0)]
+    finally:
+        stop.set()
+        worker.join()
+
+
 def test_cpu_affinity_to_a_missing_cpu_is_refused_and_the_process_keeps_its_cpus():
     before = os.sched_getaffinity(0)
     reason = realtime.set_cpu_affinity([4096])
@@ -98,7 +123,8 @@ def test_cpu_affinity_to_a_missing_cpu_is_refused_and_the_process_keeps_its_cpus
 
 
 def test_prepare_process_logs_what_it_applied_and_what_was_refused(monkeypatch, restore_gc):
-    monkeypatch.setattr(realtime, "set_realtime_priority", lambda p: "SCHED_FIFO 50 not permitted: run as root")
+    monkeypatch.setattr(realtime, "set_realtime_priority",
+                        lambda p, all_threads=True: "SCHED_FIFO 50 not permitted: run as root")
     log = FakeLogger()
     out = realtime.prepare_process(log, rt_priority=50, cpus=sorted(os.sched_getaffinity(0)))
     assert out.refused == ["SCHED_FIFO 50 not permitted: run as root"]

@@ -9,6 +9,7 @@ Measured in ``benchmarks/ros_loop.py`` (docs/ros_loop.md), called by the runtime
   every start-up object out of the collector's generations, so a full collection no longer walks the
   whole rclpy/numpy/pinocchio heap inside a tick; the gen-0 threshold is raised so that the few
   container objects a tick allocates trigger fewer young collections. Optional ``SCHED_FIFO`` priority
+  for every thread of the process, the DDS receive threads and the executor's timer thread included
   (``chrt -f``; needs root or ``CAP_SYS_NICE`` / an rtprio limit, refused politely otherwise) and CPU
   affinity (``taskset``; on a robot PC pair it with ``isolcpus=``/``nohz_full=`` on the kernel command
   line so nothing else runs on those CPUs). The environment variables ``COUPLED_DS_RT_PRIORITY``
@@ -111,15 +112,29 @@ def configure_gc(freeze: bool = True, gen0_threshold: int | None = GC_GEN0_THRES
     return done
 
 
-def set_realtime_priority(priority: int) -> str | None:
-    """``SCHED_FIFO`` at ``priority`` (1–99) for this process (threads created later inherit it).
-    None on success, else why not (no privilege, no such policy)."""
+def process_threads() -> list[int]:
+    """The thread ids of this process (``/proc/self/task``; just this thread where there is no /proc)."""
+    try:
+        return sorted(int(t) for t in os.listdir("/proc/self/task"))
+    except OSError:
+        return [0]
+
+
+def set_realtime_priority(priority: int, all_threads: bool = True) -> str | None:
+    """``SCHED_FIFO`` at ``priority`` (1–99) for every thread of this process (``all_threads``, as ``chrt -f``
+    at start-up gives: the DDS receive threads, which deliver Vicon and joint states, and the executor's
+    timer thread, created before this call) or for the calling thread only; threads created later inherit
+    it. None on success, else why not (no privilege, no such policy)."""
     if not 1 <= int(priority) <= 99:
         return f"SCHED_FIFO priority {priority} is outside 1–99"
     if not hasattr(os, "sched_setscheduler"):
         return "this platform has no sched_setscheduler"
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        for tid in process_threads() if all_threads else [0]:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
+            except ProcessLookupError:  # the thread ended meanwhile
+                continue
     except PermissionError:
         return (f"SCHED_FIFO {priority} not permitted: run as root, give the binary CAP_SYS_NICE, or set "
                 "'@realtime - rtprio 99' in /etc/security/limits.conf")  # fmt: skip
@@ -128,13 +143,18 @@ def set_realtime_priority(priority: int) -> str | None:
     return None
 
 
-def set_cpu_affinity(cpus: Sequence[int]) -> str | None:
-    """Pin this process (its threads created later too) to ``cpus``. None on success, else why not."""
+def set_cpu_affinity(cpus: Sequence[int], all_threads: bool = True) -> str | None:
+    """Pin every thread of this process (``all_threads``; else the calling thread) to ``cpus``; threads
+    created later inherit it. None on success, else why not."""
     if not hasattr(os, "sched_setaffinity"):
         return "this platform has no sched_setaffinity"
     wanted = {int(c) for c in cpus}
     try:
-        os.sched_setaffinity(0, wanted)
+        for tid in process_threads() if all_threads else [0]:
+            try:
+                os.sched_setaffinity(tid, wanted)
+            except ProcessLookupError:
+                continue
     except OSError as exc:
         return f"CPU affinity {sorted(wanted)} refused: {exc} (this machine has {os.cpu_count()} CPUs)"
     return None
@@ -147,16 +167,21 @@ def prepare_process(
     *,
     freeze_gc: bool = True,
     gen0_threshold: int | None = GC_GEN0_THRESHOLD,
+    all_threads: bool = True,
 ) -> Prepared:
     """Call once the node is built, before spinning. Never raises for a refused knob: it is logged
-    (warning) and listed in :attr:`Prepared.refused`; the process runs on without it."""
+    (warning) and listed in :attr:`Prepared.refused`; the process runs on without it. Priority and
+    affinity apply to every thread of the process (``all_threads``, as ``chrt``/``taskset`` at start-up
+    would), else to the calling thread and those it creates later."""
     out = Prepared()
+    which = f"all {len(process_threads())} threads" if all_threads else "the main thread"
     if cpus:
-        reason = set_cpu_affinity(cpus)
-        (out.refused if reason else out.applied).append(reason or f"CPUs {sorted(os.sched_getaffinity(0))}")
+        reason = set_cpu_affinity(cpus, all_threads)
+        (out.refused if reason else out.applied).append(reason or f"CPUs {sorted(os.sched_getaffinity(0))} "
+                                                                   f"({which})")
     if rt_priority is not None:
-        reason = set_realtime_priority(rt_priority)
-        (out.refused if reason else out.applied).append(reason or f"SCHED_FIFO priority {rt_priority}")
+        reason = set_realtime_priority(rt_priority, all_threads)
+        (out.refused if reason else out.applied).append(reason or f"SCHED_FIFO priority {rt_priority} ({which})")
     out.applied.extend(configure_gc(freeze_gc, gen0_threshold))
     if logger is not None:
         logger.info(f"real-time settings: {out.summary()}")

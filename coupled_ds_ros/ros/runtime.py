@@ -116,8 +116,8 @@ def spin_until_shutdown(node_factory: Callable[..., Node], args: list[str] | Non
             signal.signal(signal.SIGINT, _on_signal)
             node = node_factory()
             spinning = True  # the node exists: from now on a signal only sets the flag
-            executor = make_executor()  # EventsExecutor where rclpy has it: it holds the loop rates here
             prepare_process_from_env(node.get_logger())  # gc.freeze, optional SCHED_FIFO / CPU affinity
+            executor = make_executor()  # EventsExecutor where rclpy has it: it holds the loop rates here
         except KeyboardInterrupt:
             return 0
         except Exception as exc:
