@@ -433,3 +433,60 @@ def test_without_gripper_feedback_the_lift_waits_for_the_fingers_to_close(kin):
     assert np.linalg.norm(arm.tcp()[0] - p0) < 1e-4  # still waiting
     arm.run_until(lambda h: h[2] is State.GRASPED and "lifted" in h[3], max_s=5.0)
     assert arm.tcp()[0][2] - p0[2] == pytest.approx(0.05, abs=0.003)
+
+
+# ------------------------------------------------------------------------ links off the table
+
+#: The posture seed 32 of the physics benchmark reached before its elbow housing hit the table (issue 12):
+#: shoulder lift past −π, elbow folded; the elbow housing ~7 cm above the table top.
+Q_FOLDED = np.array([-1.55, -3.29, 2.68, 2.31, 0.49, -3.56])
+
+
+def _shoulder_down_twist(kin, q):
+    """The TCP twist whose exact IK is the shoulder lift turning the upper arm further down (−0.3 rad/s)."""
+    qdot = np.array([0.0, -0.3, 0.0, 0.0, 0.0, 0.0])
+    return kin.jacobian(q) @ qdot
+
+
+def test_link_clearance_scales_only_the_downward_motion_of_low_links(kin):
+    from coupled_ds_ros.control.link_clearance import LinkClearance
+
+    lc = LinkClearance(kin, table_z_m=0.0, clearance_m=0.02, margin_m=0.03)
+    assert lc.points == 9
+    h = lc.heights_m(Q_FOLDED)
+    assert 0.02 < h.min() < 0.05  # the elbow housing, inside the margin
+    down = np.array([0.0, -0.3, 0.0, 0.0, 0.0, 0.0])
+    limited = lc.limit(Q_FOLDED, down)
+    assert lc.limited_points >= 1
+    eps = 1e-4  # finite difference of the heights along the commanded motion
+    rate_before = (lc.heights_m(Q_FOLDED + eps * down) - h) / eps
+    rate_after = (lc.heights_m(Q_FOLDED + eps * limited) - h) / eps
+    keep = (h.min() - 0.02) / 0.03
+    i = int(np.argmin(h))
+    assert rate_before[i] < -0.05  # the command drove the elbow down
+    assert rate_after[i] == pytest.approx(keep * rate_before[i], abs=2e-3)  # scaled by the distance left
+    up = lc.limit(Q_FOLDED, -down)  # lifting the upper arm is never touched
+    np.testing.assert_array_equal(up, -down)
+    assert lc.limited_points == 0
+    high = np.array([0.0, -1.55, 1.64, -1.67, -1.57, 0.0])  # every link far above the table
+    np.testing.assert_array_equal(lc.limit(high, down), down)
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_the_links_stop_above_the_table_while_the_tcp_is_commanded_on(kin, enabled):
+    ws = Workspace(link_clearance_enabled=enabled, link_clearance_m=0.02, link_margin_m=0.03)
+    arm = Arm(kin, q=Q_FOLDED, resume_after_s=0.0, workspace=ws, dls=fast_dls(), follow_timeout_s=10.0)
+    from coupled_ds_ros.control.link_clearance import LinkClearance
+
+    lc = LinkClearance(kin, 0.0, 0.02, 0.03)
+    lowest = []
+    for _ in range(500):  # 1 s of a twist that folds the upper arm down onto the table
+        arm.twist = _shoulder_down_twist(kin, arm.q)
+        arm.cycle()
+        lowest.append(lc.heights_m(arm.q).min())
+    if enabled:
+        assert min(lowest) >= 0.02 - 1e-3  # held at the clearance (2 cm above the table top)
+        assert arm.sup.clearance is not None and arm.sup.clearance.limited_points >= 1
+    else:
+        assert arm.sup.clearance is None
+        assert min(lowest) < 0.0  # without it the elbow housing goes into the table

@@ -58,6 +58,7 @@ from coupled_ds_ros.control.follow_monitor import FollowMonitor
 from coupled_ds_ros.control.gripper import AsyncGripper, ConvergenceMonitor, GripperBackend
 from coupled_ds_ros.control.inputs import check_frame, check_pose, check_stamp, check_twist, is_fresh
 from coupled_ds_ros.control.joint_states import JointStateMerger
+from coupled_ds_ros.control.link_clearance import LinkClearance
 from coupled_ds_ros.control.state import State
 from coupled_ds_ros.control.workspace import Workspace
 from coupled_ds_ros.core import quaternion as quat
@@ -159,6 +160,7 @@ class IkSupervisor:
         self.kinematics = kinematics
         self.controller = DlsIkController(kinematics, dls or DlsConfig())
         self.workspace = workspace or Workspace()
+        self.clearance = _link_clearance(kinematics, self.workspace)
         self.gripper = AsyncGripper(gripper or NullGripper())
         names = list(command_names or kinematics.joint_names)
         if sorted(names) != sorted(kinematics.joint_names):
@@ -399,11 +401,16 @@ class IkSupervisor:
     # --------------------------------------------------------------------------- motion helpers
 
     def _move(self, q: np.ndarray, twist: np.ndarray) -> np.ndarray:
-        """DLS for a TCP twist, with the workspace guard on its linear part."""
+        """DLS for a TCP twist, with the workspace guard on its linear part and the links' table clearance
+        on the joint velocities."""
         v, limited = self.workspace.limit(self.ee_pose[0], twist[:3])
         if limited:
             twist = np.concatenate((v, twist[3:]))
-        return self.controller.solve(self._J, q, twist, self.dt_s)
+        qdot = self.controller.solve(self._J, q, twist, self.dt_s)
+        if self.clearance is not None and not self.controller.info.rejected:
+            qdot = self.clearance.limit(q, qdot)
+            self.controller.qdot_prev_rad_s = qdot.copy()  # the acceleration limit continues from what is sent
+        return qdot
 
     def _ramp_down(self) -> np.ndarray:
         """One cycle of a controlled stop: the last command scaled toward zero by one factor."""
@@ -560,6 +567,8 @@ class IkSupervisor:
     def reconfigure(self, config: IkConfig, dls: DlsConfig, workspace: Workspace) -> None:
         """New settings (a parameter change); the command carries on without a jump."""
         self.config = config
+        if workspace != self.workspace:
+            self.clearance = _link_clearance(self.kinematics, workspace)
         self.workspace = workspace
         m = self.monitor
         m.position_tolerance_m = config.grasp_position_tolerance_m
@@ -590,3 +599,11 @@ class IkSupervisor:
 
     def shutdown(self) -> None:
         self.gripper.shutdown()
+
+
+def _link_clearance(kinematics: ArmKinematics, workspace: Workspace) -> LinkClearance | None:
+    """The links' table clearance of ``workspace`` (None when off or the model has none of the links)."""
+    if not (workspace.enabled and workspace.link_clearance_enabled):
+        return None
+    clearance = LinkClearance(kinematics, workspace.table_z_m, workspace.link_clearance_m, workspace.link_margin_m)
+    return clearance if clearance.points else None

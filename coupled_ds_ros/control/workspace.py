@@ -33,12 +33,18 @@ class Workspace:
     reach_m: float = 1.0
     shoulder_z_m: float = 0.1625
     margin_m: float = 0.05
+    #: the links (elbow, forearm, wrists) stay this far above the table plane ``table_z_m``, their downward
+    #: motion slowing to zero over ``link_margin_m`` above it (:mod:`coupled_ds_ros.control.link_clearance`);
+    #: ``link_clearance_enabled=False`` (or ``enabled=False``) turns it off. m.
+    link_clearance_enabled: bool = True
+    link_clearance_m: float = 0.02
+    link_margin_m: float = 0.03
 
     def __post_init__(self) -> None:
         if not (self.x_min_m < self.x_max_m and self.y_min_m < self.y_max_m and self.table_z_m < self.z_max_m):
             raise ValueError(f"empty workspace box: {self}")
-        if not (self.reach_m > 0.0 and self.margin_m > 0.0):
-            raise ValueError("reach_m and margin_m must be > 0")
+        if not (self.reach_m > 0.0 and self.margin_m > 0.0 and self.link_margin_m > 0.0):
+            raise ValueError("reach_m, margin_m and link_margin_m must be > 0")
 
     def _faces(self, p: np.ndarray) -> list[tuple[str, float, np.ndarray]]:
         """(name, signed distance inside (m), outward unit normal) for every face at the point p."""

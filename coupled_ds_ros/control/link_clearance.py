@@ -1,0 +1,136 @@
+"""Keep the arm's links off the table: a clearance on joint velocities, after the IK. No ROS imports.
+
+The workspace guard (:mod:`coupled_ds_ros.control.workspace`) keeps the **TCP** above the table; the elbow,
+the forearm and the wrists can still reach it: in physics the arm folded (shoulder lift past −π, elbow at
+≈ 3 rad) and the upper arm's elbow housing hit the table behind the robot with the joints' full torque
+(issue 12: the 4 ``unsafe`` trials of docs/grasping.md). So for each of a few **collision points** — a
+point in a link frame with the radius of the link's housing there (:data:`UR5E_LINK_POINTS`, the outer
+dimensions of the UR5e drawing, the same as the MuJoCo scene's shapes) — the height of its lowest
+surface point above the table plane ``z = table_z_m`` of the base frame is ``h = z − radius − table_z``.
+Below ``clearance_m + margin_m`` the joint-velocity component that moves the point **down** is scaled by
+``clip((h − clearance_m) / margin_m, 0, 1)``: with ``a = ∂z/∂q`` (the z row of the point's Jacobian, base
+frame, m per rad), ``q̇ ← q̇ − (1 − keep) (a·q̇ / a·a) a`` (the smallest change of q̇ that does it); motion
+along or away from the table is untouched, so a point never goes further down than ``clearance_m``.
+Two passes over the points (a correction for one can move another down a little). The TCP then does not
+follow the commanded twist exactly: that is the point (the follow monitor judges what is left).
+
+The points are the UR5e's: another arm's ``robot_description`` with the same link names gets them at the
+same offsets in its link frames (on its links, but not at a longer arm's elbow): give that arm its own
+``points``.
+
+Units: m, rad, rad/s; heights in the robot base frame (z up).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from coupled_ds_ros.core.kinematics import ArmKinematics
+
+
+@dataclass(frozen=True)
+class LinkPoint:
+    """A collision point: ``offset_m`` in the frame of ``link`` (URDF link name), ``radius_m`` around it."""
+
+    link: str
+    offset_m: tuple[float, float, float]
+    radius_m: float
+
+
+#: The UR5e's housings as points (link frames of urdf/ur5e.urdf; radii from the UR5e drawing, as the
+#: capsules/cylinders of coupled_ds_ros/sim/mujoco/scene.py): the elbow housing's two ends and the
+#: upper-arm tube's middle, the forearm tube and its wrist-1 end, the three wrist housings.
+UR5E_LINK_POINTS: tuple[LinkPoint, ...] = (
+    LinkPoint("upper_arm_link", (-0.425, 0.0, 0.04), 0.06),
+    LinkPoint("upper_arm_link", (-0.425, 0.0, 0.19), 0.06),
+    LinkPoint("upper_arm_link", (-0.21, 0.0, 0.138), 0.054),
+    LinkPoint("forearm_link", (-0.2, 0.0, 0.007), 0.04),
+    LinkPoint("forearm_link", (-0.3922, 0.0, -0.02), 0.045),
+    LinkPoint("forearm_link", (-0.3922, 0.0, 0.12), 0.045),
+    LinkPoint("wrist_1_link", (0.0, 0.0, 0.0), 0.045),
+    LinkPoint("wrist_2_link", (0.0, 0.0, 0.0), 0.045),
+    LinkPoint("wrist_3_link", (0.0, 0.0, -0.02), 0.045),
+)
+
+
+class LinkClearance:
+    """See the module docstring.
+
+    Args:
+        kinematics: the arm model (its Pinocchio model is copied; points on links it lacks are skipped).
+        table_z_m: height of the table plane in the base frame, m.
+        clearance_m: the lowest allowed height of a link's surface above the table, m.
+        margin_m: downward motion slows to zero over this distance above the clearance, m (> 0).
+        points: the collision points.
+    """
+
+    def __init__(self, kinematics: ArmKinematics, table_z_m: float = 0.0, clearance_m: float = 0.02,
+                 margin_m: float = 0.03, points: tuple[LinkPoint, ...] = UR5E_LINK_POINTS) -> None:
+        if not margin_m > 0.0:
+            raise ValueError(f"link clearance margin_m must be > 0 m, got {margin_m}")
+        self.table_z_m, self.clearance_m, self.margin_m = float(table_z_m), float(clearance_m), float(margin_m)
+        model = pin.Model(kinematics.model)
+        self._frames: list[int] = []
+        self._radii: list[float] = []
+        for pt in points:
+            if not model.existFrame(pt.link):
+                continue
+            link = model.frames[model.getFrameId(pt.link)]
+            placement = link.placement * pin.SE3(np.eye(3), np.asarray(pt.offset_m, dtype=float))
+            name = f"clearance_{len(self._frames)}_{pt.link}"
+            self._frames.append(model.addFrame(
+                pin.Frame(name, link.parentJoint, model.getFrameId(pt.link), placement, pin.FrameType.OP_FRAME)))
+            self._radii.append(pt.radius_m)
+        self.model, self.data = model, model.createData()
+        # base ← world rotation and offset (z row only matters): the kinematics' own constants
+        self._R_bw, self._p_bw = kinematics._R_bw, kinematics._p_bw
+        self.limited_points = 0  # points whose downward motion the last call scaled
+        self.lowest_m = float("inf")  # lowest surface height above the table at the last call, m
+
+    @property
+    def points(self) -> int:
+        """How many collision points are checked."""
+        return len(self._frames)
+
+    def heights_m(self, q_rad: np.ndarray) -> np.ndarray:
+        """Height of each point's lowest surface above the table plane (m) at ``q_rad``."""
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q_rad, dtype=float))
+        return self._heights()
+
+    def _heights(self) -> np.ndarray:
+        zr = self._R_bw[2]
+        return np.array([float(zr @ self.data.oMf[f].translation) + self._p_bw[2] - r - self.table_z_m
+                         for f, r in zip(self._frames, self._radii, strict=True)])
+
+    def limit(self, q_rad: np.ndarray, qdot_rad_s: np.ndarray) -> np.ndarray:
+        """``qdot_rad_s`` (rad/s, model order) with the downward motion of low points scaled (a new array)."""
+        qdot = np.array(qdot_rad_s, dtype=float)
+        self.limited_points = 0
+        if not self._frames:
+            return qdot
+        h = self.heights_m(q_rad)
+        self.lowest_m = float(h.min())
+        low = np.flatnonzero(h < self.clearance_m + self.margin_m)
+        if low.size == 0:
+            return qdot
+        pin.computeJointJacobians(self.model, self.data, np.asarray(q_rad, dtype=float))
+        rows = []  # (a = ∂z/∂q, a·a, the lowest allowed a·q̇: the commanded downward speed × keep)
+        for i in low:
+            J = pin.getFrameJacobian(self.model, self.data, self._frames[i], pin.LOCAL_WORLD_ALIGNED)
+            a = self._R_bw[2] @ J[:3]
+            aa, down = float(a @ a), float(a @ qdot)
+            if down < 0.0 and aa > 1e-12:
+                keep = min(max((h[i] - self.clearance_m) / self.margin_m, 0.0), 1.0)
+                rows.append((a, aa, keep * down))
+        limited = set()
+        for _ in range(2):
+            for k, (a, aa, floor) in enumerate(rows):
+                short = floor - float(a @ qdot)
+                if short > 1e-12:
+                    qdot += short / aa * a
+                    limited.add(k)
+        self.limited_points = len(limited)
+        return qdot
