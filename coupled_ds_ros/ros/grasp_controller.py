@@ -11,7 +11,9 @@ Parameters are the three nodes' own, under ``target.``, ``ds.`` and ``ik.`` (``r
 /grasp_controller ds.max_linear_speed_m_s 0.2``), plus ``rate_hz`` (the one control rate), ``base_frame`` and
 the source check. Topics are the same relative names as the separate nodes'; ``coupled_ds/target``,
 ``coupled_ds/target_twist``, ``coupled_ds/twist`` and ``coupled_ds/ee_pose`` are published for monitoring
-only (every ``monitor_decimation`` ticks), ``~/status`` carries the loop's state.
+only (every ``monitor_decimation`` ticks: twist and TCP pose on one tick, the latest Vicon sample's grasp
+pose and twist, if a new one arrived, half a cycle later, so that no tick publishes all four and the Vicon
+callback publishes nothing), ``~/status`` carries the loop's state.
 """
 
 from __future__ import annotations
@@ -124,6 +126,7 @@ class GraspController(Node):
         self._pub_target_twist = self.create_publisher(TwistStamped, io.TARGET_TWIST_TOPIC, 10)
         self._target_msg, self._target_twist_msg = PoseStamped(), TwistStamped()
         self._target_msg.header.frame_id = self._target_twist_msg.header.frame_id = self._base
+        self._target_pending = False  # a Vicon sample arrived since the target topics were last published
         self._pub_twist = self.create_publisher(TwistStamped, io.TWIST_TOPIC, 10)
         self._twist_msg = TwistStamped()
         self._twist_msg.header.frame_id = self._base
@@ -191,8 +194,7 @@ class GraspController(Node):
             stamp.sec, stamp.nanosec = divmod(now_ns, 1_000_000_000)
         fill_pose(target.pose, p, q)
         fill_twist(twist.twist, v, w)
-        self._pub_target.publish(target)
-        self._pub_target_twist.publish(twist)
+        self._target_pending = True  # published by a monitoring tick (not here: this callback delays a tick)
 
     def _on_joint_state(self, msg: JointState) -> None:
         reason = self.ik.on_joint_state(self._now_s(), msg.name, msg.position, stamp_to_s(msg.header.stamp))
@@ -245,8 +247,13 @@ class GraspController(Node):
         self._state = state
         self.status.set(state.value, reason)
         self.status.tick()
-        if self.stats.ticks % self._monitor_decimation == 0:
+        phase = self.stats.ticks % self._monitor_decimation
+        if phase == 0:
             self._publish_monitoring(ds_out.twist_base, pose, now_ns)
+        if phase == self._monitor_decimation // 2 and self._target_pending:  # a tick of its own when n ≥ 2
+            self._target_pending = False
+            self._pub_target.publish(self._target_msg)
+            self._pub_target_twist.publish(self._target_twist_msg)
         self.stats.done(time.perf_counter() - wall)
 
     def _publish_monitoring(self, twist: np.ndarray, pose: tuple[np.ndarray, np.ndarray] | None,
