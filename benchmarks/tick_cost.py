@@ -89,6 +89,26 @@ def reference_tick(node: Any, clock_s: Callable[[], float] | None = None) -> Non
     node.stats.done(time.perf_counter() - wall)
 
 
+def reference_on_vicon(node: Any, header: Any, p_wo_m: np.ndarray, q_wo: np.ndarray) -> None:
+    """``GraspController._on_vicon`` before issue 14: the DS checks the tracker's grasp pose and twist again
+    as if they were messages, two new messages published here. Set it on a node instance
+    (``node._on_vicon = types.MethodType(reference_on_vicon, node)``)."""
+    from coupled_ds_ros.ros.conversions import make_pose_stamped, make_twist_stamped, stamp_to_s
+
+    now_s = node._now_s()
+    result = node.target.on_pose(now_s, header.frame_id, stamp_to_s(header.stamp), p_wo_m, q_wo)
+    if not result.accepted:
+        return
+    p, q, v, w = result.p_grasp_base, result.q_grasp_base, result.v_grasp_base, result.omega_grasp_base
+    node.ds.on_target(now_s, node._base, p, q)
+    node.ds.on_target_twist(now_s, node._base, v, w)
+    node.ik.on_target(now_s, node._base, p, q)
+    node.ik.on_target_twist(now_s, v, w)
+    stamp = node.get_clock().now().to_msg()
+    node._pub_target.publish(make_pose_stamped(node._base, stamp, p, q))
+    node._pub_target_twist.publish(make_twist_stamped(node._base, stamp, v, w))
+
+
 @dataclass
 class Feed:
     """Synthetic inputs for tick ``i`` (joint states, Vicon), on the node's own clock."""

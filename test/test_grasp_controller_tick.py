@@ -1,8 +1,9 @@
 """The composed controller's optimised tick (issue 14) decides what the reference tick decided.
 
 ``benchmarks/tick_cost.py`` keeps the tick as it was (``reference_tick``: rclpy clock reads, the FK pose
-validated as a message, monitoring every tick) beside the node's own ``_tick`` (one clock read, the FK pose
-stored as computed, monitoring decimated, the compiled DS frame maths and DLS). Both nodes get the same
+validated as a message, monitoring every tick; ``reference_on_vicon``: the tracker's grasp pose checked
+again by the DS) beside the node's own ``_tick`` and ``_on_vicon`` (one clock read, the FK pose and the
+tracker's output stored as computed, monitoring decimated, the compiled DS frame maths and DLS). Both nodes get the same
 synthetic inputs on one fake clock: tracking a bottle circling at 5 cm/s (stand-off and feedforward on), a
 Vicon dropout long enough for the target to go stale, the bottle back. Every tick's command must agree to
 1e-12 rad/s and the states must be the same.
@@ -11,6 +12,7 @@ Vicon dropout long enough for the target to go stale, the bottle back. Every tic
 from __future__ import annotations
 
 import sys
+import types
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +34,7 @@ def test_the_optimised_tick_gives_the_reference_commands(ros_context, default_ds
     try:
         ref.ik.controller.compiled = False  # the numpy DLS (SVD) as before
         ref.ds.compiled = False  # the numpy frame maths around the DS kernel as before
+        ref._on_vicon = types.MethodType(tc.reference_on_vicon, ref)  # the DS checks the target again
         assert opt.ik.controller.compiled == dls_kernel.HAVE_KERNEL == opt.ds.compiled
         for node in (ref, opt):
             node._clock_ns = lambda: now_ns[0]

@@ -124,11 +124,22 @@ class DsController:
         self.rejected[what] += 1
         return None, reason
 
-    def on_target(self, now_s: float, frame_id: str, p: np.ndarray, q_wxyz: np.ndarray) -> str | None:
-        """A grasp pose (base frame, m, scalar-first) received at ``now_s``; the reason if refused."""
-        pose, reason = self._pose_input("target", frame_id, p, q_wxyz)
-        if pose is None:
-            return reason
+    def on_target(self, now_s: float, frame_id: str, p: np.ndarray, q_wxyz: np.ndarray, *,
+                  checked: bool = False) -> str | None:
+        """A grasp pose (base frame, m, scalar-first) received at ``now_s``; the reason if refused.
+
+        ``checked``: the pose was checked and normalised already in this process (the composed controller's
+        TargetMonitor): only a finiteness check here, not the frame and pose checks of a message (~50 µs of
+        a Vicon callback paced at 1 kHz)."""
+        if checked:
+            if not math.isfinite(float(p @ p) + float(q_wxyz @ q_wxyz)):
+                self.rejected["target"] += 1
+                return "non-finite"
+            pose: _Pose | None = (np.array(p, dtype=float), np.array(q_wxyz, dtype=float))
+        else:
+            pose, reason = self._pose_input("target", frame_id, p, q_wxyz)
+            if pose is None:
+                return reason
         if self._target is not None and not is_fresh(self._target_rx_s, now_s, self.config.target_timeout_s):
             self._evaluate.reset()  # a target seen again after a gap: forget the 180° side memory
         self._target, self._target_rx_s = pose, now_s
@@ -144,11 +155,17 @@ class DsController:
     def _standoff_window_s(self) -> float:
         return max(self.config.standoff_hold_s, 0.1)
 
-    def on_target_twist(self, now_s: float, frame_id: str, v: np.ndarray, w: np.ndarray) -> str | None:
-        """The grasp frame's own twist (base frame, m/s, world-frame rad/s); the reason if refused."""
-        reason = check_frame(frame_id, self.config.base_frame)
-        if reason is None and not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
-            reason = "non-finite"
+    def on_target_twist(self, now_s: float, frame_id: str, v: np.ndarray, w: np.ndarray, *,
+                        checked: bool = False) -> str | None:
+        """The grasp frame's own twist (base frame, m/s, world-frame rad/s); the reason if refused.
+        ``checked``: estimated in this process (the frame is the base frame by construction): only the
+        finiteness check, on one dot product."""
+        if checked:
+            reason = None if math.isfinite(float(v @ v) + float(w @ w)) else "non-finite"
+        else:
+            reason = check_frame(frame_id, self.config.base_frame)
+            if reason is None and not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
+                reason = "non-finite"
         if reason is not None:
             self.rejected["target_twist"] += 1
             return reason

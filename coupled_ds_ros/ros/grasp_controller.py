@@ -185,8 +185,8 @@ class GraspController(Node):
             self.get_logger().warning(f"Vicon pose dropped: {result.reason.value}", throttle_duration_sec=1.0)
             return
         p, q, v, w = result.p_grasp_base, result.q_grasp_base, result.v_grasp_base, result.omega_grasp_base
-        self.ds.on_target(now_s, self._base, p, q)
-        self.ds.on_target_twist(now_s, self._base, v, w)
+        self.ds.on_target(now_s, self._base, p, q, checked=True)  # TargetMonitor checked and normalised it
+        self.ds.on_target_twist(now_s, self._base, v, w, checked=True)
         self.ik.on_target(now_s, self._base, p, q)
         self.ik.on_target_twist(now_s, v, w)
         target, twist = self._target_msg, self._target_twist_msg  # preallocated, filled in place
