@@ -28,6 +28,7 @@ import math
 import statistics
 import sys
 import time
+import types
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,13 +38,15 @@ import numpy as np
 VICON_EVERY = 5  # ticks at 1 kHz: 200 Hz
 JOINTS_EVERY = 2  # 500 Hz
 TICK_S = 0.001  # the feed's tick (1 kHz)
+TICK_NS = 1_000_000
+START_NS = 1_800_000_000_000_000_000
 
 
 def reference_tick(node: Any, clock_s: Callable[[], float] | None = None) -> None:
     """``GraspController._tick`` before issue 14's per-tick savings (c312caa, plus the target prediction
     since): three rclpy clock reads, the FK pose validated again as if it were a message, the monitoring
     topics every tick. The same decisions as the optimised tick (test_grasp_controller_tick.py).
-    ``clock_s``: the clock (s) instead of the node's rclpy clock (a test's fake clock)."""
+    ``clock_s``: the clock (s) the decisions use instead of the node's rclpy clock (a fake clock)."""
     from coupled_ds_ros.ros.conversions import fill_pose, fill_twist
     from coupled_ds_ros.ros.grasp_controller import _MOVING
 
@@ -51,7 +54,8 @@ def reference_tick(node: Any, clock_s: Callable[[], float] | None = None) -> Non
         return
     wall = time.perf_counter()
     node.stats.start(wall)
-    now_s = node.get_clock().now().nanoseconds * 1e-9 if clock_s is None else clock_s()
+    rclpy_now_s = node.get_clock().now().nanoseconds * 1e-9  # its clock read (the cost, whichever clock rules)
+    now_s = rclpy_now_s if clock_s is None else clock_s()
     target_step = node.target.step(now_s)
     if target_step.went_stale:
         node.ds.on_target_twist(now_s, node._base, np.zeros(3), np.zeros(3))
@@ -176,8 +180,10 @@ BENCH_DS = {"use_target_twist": True, "standoff_m": 0.05}
 
 
 def build(ctx: Any, ds: Any, rate_hz: float, extra: dict[str, Any] | None = None) -> Any:
-    """A GraspController in ``ctx`` (not spun), the loop benchmark's settings; no graph check (it runs on a
-    timer, outside the tick, and would hold the arm until the executor ran it)."""
+    """A GraspController in ``ctx`` (not spun), the loop benchmark's settings, on a fake clock
+    (``node._fake_now_ns[0]``, ns): every variant sees the same input sequence whatever the machine's load
+    and however long the other variants' blocks take. No graph check (it runs on a timer, outside the
+    tick, and would hold the arm until the executor ran it)."""
     from rclpy.parameter import Parameter
 
     from coupled_ds_ros.ros.grasp_controller import GraspController
@@ -186,7 +192,11 @@ def build(ctx: Any, ds: Any, rate_hz: float, extra: dict[str, Any] | None = None
     over += [Parameter(f"ik.{k}", value=v) for k, v in BENCH_IK.items()]
     over += [Parameter(f"ds.{k}", value=v) for k, v in BENCH_DS.items()]
     over += [Parameter(k, value=v) for k, v in (extra or {}).items()]
-    return GraspController(ds=ds, parameter_overrides=over, context=ctx)
+    node = GraspController(ds=ds, parameter_overrides=over, context=ctx)
+    fake_ns = [START_NS]  # the node's clock: advanced TICK_S per tick by run_block, the same for every variant
+    node._fake_now_ns = fake_ns
+    node._clock_ns = lambda: fake_ns[0]
+    return node
 
 
 def fitted_ds() -> Any:
@@ -213,8 +223,10 @@ def run_block(v: Variant, feed: Feed, n: int, period_s: float = 0.0) -> None:
     wall, cpu = [0.0] * n, [0.0] * n
     pc, tt = time.perf_counter_ns, time.thread_time_ns
     next_ns = pc()
+    clock = v.node._fake_now_ns
     for k in range(n):
-        feed.apply(v.node, v.i)
+        clock[0] += TICK_NS
+        feed.apply(v.node, v.i, clock[0])
         v.i += 1
         if period_s > 0.0:
             next_ns += int(period_s * 1e9)
@@ -299,7 +311,7 @@ def _sections(node: Any, feed: Feed, ticks: int, period_s: float, optimised: boo
         if obj is not None:
             wrap(obj, attr, label)
     v = Variant("optimised", node, node._tick) if optimised else Variant("reference", node,
-                                                                          lambda: reference_tick(node))
+                                                                          lambda: reference_tick(node, node._now_s))
     run_block(v, feed, 400, period_s)
     for k in totals:
         totals[k] = 0.0
@@ -313,7 +325,7 @@ def _sections(node: Any, feed: Feed, ticks: int, period_s: float, optimised: boo
 
 def _gap(node: Any, feed: Feed, ticks: int, rounds: int, period_s: float) -> int:
     """The same tick back to back and paced (one per period, sleeping between), blocks interleaved."""
-    v = Variant("reference", node, lambda: reference_tick(node))
+    v = Variant("reference", node, lambda: reference_tick(node, node._now_s))
     run_block(v, feed, 400)
     cpu: dict[str, list[float]] = {"back to back": [], "paced": []}
     for r in range(rounds):
@@ -371,7 +383,8 @@ def main(argv: list[str] | None = None) -> int:
         ref.ik.controller.compiled = ref.ds.compiled = False  # the numpy DLS and DS frame maths, as before
         mid = build(ctx, ds, args.rate_hz, {"monitor_decimation": args.decimation})
         mid.ik.controller.compiled = mid.ds.compiled = False
-        variants = [Variant("reference", ref, lambda: reference_tick(ref)),
+        ref._on_vicon = types.MethodType(reference_on_vicon, ref)  # not timed; the same decisions
+        variants = [Variant("reference", ref, lambda: reference_tick(ref, ref._now_s)),
                     Variant("optimised tick, numpy DLS + DS", mid, mid._tick), Variant("optimised", opt, opt._tick)]
         res = compare(variants, feed, args.ticks, args.rounds, period_s=period_s)
         print(f"{args.rounds} rounds × {args.ticks} ticks per variant, interleaved, {args.rate_hz:g} Hz inputs; "
