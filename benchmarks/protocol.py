@@ -36,6 +36,9 @@ from coupled_ds_ros.core.demonstration import Demonstration, GraspFrameDemonstra
 from coupled_ds_ros.tools.evaluation import random_starts, tick_times_us
 
 REPRO_DT_S = 0.002
+#: issue 13 point 6: every shape's reproduction within these (position RMSE / extent, mean angle).
+ACCURACY_GOAL_EXTENT = 0.01
+ACCURACY_GOAL_RAD = 0.01
 REPRO_DURATION_FACTOR = 1.5
 CONVERGENCE_DT_S = 0.005
 TOL_POSITION_M = 1e-3
@@ -93,6 +96,16 @@ def evaluate_case(
     a_x, _, _ = latent_trajectories(demo)
     row["ds_jh_smin_min"] = float(np.linalg.svd(ds.phi1.forward_with_jacobians(a_x)[2], compute_uv=False).min())
     row["ds_max_width_x_extent"] = float(max(ds.phi1.width.max(initial=0.0), ds.phi2.width.max(initial=0.0)) * size)
+    # Cause indicators for a shape that misses the accuracy goal (read by report.misses_table).
+    sv = np.linalg.svd(ds.phi1.forward_with_jacobians(a_x)[2][:, :2, :2] if np.ptp(demo.x[:, 2]) == 0.0
+                       else ds.phi1.forward_with_jacobians(a_x)[2], compute_uv=False)  # fmt: skip
+    row["ds_jh_cond_max"] = float(np.max(sv[:, 0] / np.maximum(sv[:, -1], 1e-300)))
+    row["ds_fit_iterations"] = r1.iterations
+    row["ds_fit_iterations_cap"] = settings.fit.iterations
+    L_fit = float(np.max(np.linalg.norm(demo.x, axis=1)))  # the fit's length unit (its max over A and B)
+    t_steps = ds.phi1.kind == 0
+    row["ds_translations"] = int(np.sum(t_steps))
+    row["ds_translations_at_width_cap"] = int(np.sum(ds.phi1.width[t_steps] * L_fit >= 0.999 * settings.fit.max_width))
 
     # Reproduction.
     duration = REPRO_DURATION_FACTOR * demo.duration_s
@@ -102,6 +115,16 @@ def evaluate_case(
     ds_traj = Trajectory(r.t, r.x[0], r.q[0])
     _score(row, "ds", ds_traj, demo)
     x_at, q_at = metrics.interpolate(ds_traj.t, ds_traj.x, ds_traj.q, demo.t)
+    # Time-aligned error at t = T against the path error (largest distance of the reproduction up to T
+    # from the demonstrated polyline): a lag or lead at the end shows as the first ≫ the second.
+    row["ds_at_T_m"] = float(np.linalg.norm(x_at[-1] - demo.x[-1]))
+    row["ds_path_max_m"] = float(metrics.path_distance(x_at, demo.x).max())
+    if row["ds_rmse_rel"] > ACCURACY_GOAL_EXTENT or row["ds_ori_mean_rad"] > ACCURACY_GOAL_RAD:
+        # Discretisation indicator: the same reproduction at a quarter of the step.
+        fine = ds.rollout(demo.x[:1], demo.q[:1], duration, REPRO_DT_S / 4)
+        xf, qf = metrics.interpolate(fine.t, fine.x[0], fine.q[0], demo.t)
+        row["ds_rmse_rel_fine_dt"] = metrics.position_errors(xf, demo.x)[0] / size
+        row["ds_ori_mean_rad_fine_dt"] = metrics.orientation_errors(qf, demo.q)[0]
     # Where the DS's orientation error comes from: the latent orientation lagging g2(x) (tracking,
     # an integration effect), and the learned field g1(x) ⊗ g2(x) at the reproduced positions vs the
     # demonstrated orientation at the nearest demo point (fit).

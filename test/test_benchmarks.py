@@ -149,3 +149,31 @@ def test_metrics_definitions():
     np.testing.assert_allclose(m.path_distance(np.array([[0.5, 0.2, 0.0], [2.0, 0.5, 0.0]]), path), [0.2, 1.0])
     rmse, mx = m.position_errors(shifted, square)
     assert rmse == pytest.approx(1.0) and mx == pytest.approx(1.0)
+
+
+def test_misses_table_lists_only_shapes_off_the_goal_with_their_measured_indicators():
+    _benchmarks()
+    from benchmarks import report
+    from benchmarks.protocol import CaseResult
+
+    base = {"extent_m": 0.05, "ds_rmse_rel": 0.005, "ds_ori_mean_rad": 0.004, "ds_at_T_m": 1e-4,
+            "ds_path_max_m": 2e-4, "ds_fit_pos_err_m": 1e-4, "ds_fit_iterations": 80, "ds_fit_iterations_cap": 150,
+            "ds_translations_at_width_cap": 3, "ds_translations": 80, "ds_jh_smin_min": 0.2,
+            "ds_jh_cond_max": 9.0}  # fmt: skip
+    ok = CaseResult("Good", "pose-LASA", dict(base))
+    euler = CaseResult("Euler", "pose-LASA", {**base, "ds_rmse_rel": 0.04, "ds_rmse_rel_fine_dt": 0.006,
+                                               "ds_ori_mean_rad_fine_dt": 0.004})  # fmt: skip
+    capped = CaseResult("Capped", "pose-LASA", {**base, "ds_rmse_rel": 0.02, "ds_fit_pos_err_m": 2e-3,
+                                                 "ds_fit_iterations": 150, "ds_rmse_rel_fine_dt": 0.019,
+                                                 "ds_ori_mean_rad": 0.02, "ds_ori_mean_rad_fine_dt": 0.019,
+                                                 "ds_at_T_m": 5e-4})  # fmt: skip
+    text = report.misses_table([ok, euler, capped], pose=True)
+    rows = {line.split(" | ")[0].strip("| "): line for line in text.splitlines()[2:]}
+    assert set(rows) == {"Euler", "Capped"}
+    assert report.cause_indicators(euler) == ["position: integration step (dt/4 halves the error)"]
+    assert report.cause_indicators(capped) == [
+        "fit residual at the iteration cap",
+        "timing: error at T > 2 × path error",
+    ]
+    assert "(+3)" in rows["Euler"] and "(met)" in rows["Euler"]  # 4 % is 3 points over; θ 0.004 rad meets it
+    assert report.misses_table([ok], pose=True).startswith("Every shape meets")

@@ -195,7 +195,8 @@ class FitSettings:
         iterations: maximum number of (translation, rotation) step pairs K.
         beta: fraction of the worst position mismatch corrected per translation step (0, 1).
         beta_q: fraction of the worst orientation mismatch corrected per rotation step (0, 1].
-        margin: μ < 1, ρ_j ≤ μ √(e/2)/‖v_j‖.
+        margin: μ < 1, ρ_j ≤ μ √(e/2)/‖v_j‖; one translation step then shrinks J_h by at most a
+            factor 1 − μ (‖J − I‖ ≤ ρ‖v‖√(2/e)); smaller μ measured in docs/method.md §1(e).
         tol_position: stop when the max position error is below this (fraction of L).
         tol_orientation_rad: stop when the max orientation error (full angle) is below this.
         max_orientation_gradient: cap on θ_j σ_j √(2/e) L, the peak angle change per unit of L that
