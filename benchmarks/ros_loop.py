@@ -746,9 +746,14 @@ def profile_ticks(model: Path, n: int) -> dict[str, Any]:
     refused = realtime.set_realtime_priority(50)
     out["_fifo"] = refused or "SCHED_FIFO 50"
     try:
+        # No graph check: it runs on a timer, which nothing spins here, and the arm would wait for its first
+        # verdict (WAITING_FOR_TARGET) instead of tracking.
+        no_check = Parameter("source_check_period_s", value=0.0)
         over = [Parameter(f"ik.{k}", value=v) for k, v in _IK_BENCH.items()]
-        gcn = GraspController(parameter_overrides=[Parameter("ds.model_path", value=str(model)), *over], context=ctx)
-        ik = IkNode(parameter_overrides=[Parameter(k, value=v) for k, v in _IK_BENCH.items()], context=ctx)
+        gcn = GraspController(parameter_overrides=[Parameter("ds.model_path", value=str(model)), *over, no_check],
+                              context=ctx)  # fmt: skip
+        ik = IkNode(parameter_overrides=[*(Parameter(k, value=v) for k, v in _IK_BENCH.items()), no_check],
+                    context=ctx)  # fmt: skip
         q0 = np.array(DEFAULT_INITIAL_POSITIONS_RAD)
         js = JointState(name=list(UR_JOINT_NAMES), velocity=[0.0] * 6)
         vicon = make_pose_stamped("map", gcn.get_clock().now().to_msg(), p_WO + np.array([0, 0.05, 0]), q_WO)
@@ -1013,9 +1018,12 @@ def render(results: list[dict], profile: dict, started: tuple, ended: tuple, cmd
         period_us = 1e6 / r["setting"].rate_hz
         worst_node = next(n for n in ("grasp_controller", "ds_node", "ik_node")
                           if r["nodes"].get(n) and r["nodes"][n]["tick"] is w)
+        th = r.get("threads", {}).get(worst_node) or {}
         why = (f"{worst_node}: tick p50 {w['p50_us']:.0f} µs ({100 * w['p50_us'] / period_us:.0f} % of the "
-               f"{period_us:.0f} µs period), p99 {w['p99_us']:.0f} µs; late {w['late_pct']:.1f} %; process CPU "
-               f"{r['cpu_pct'][worst_node]:.0f} % of a core; load {r['load'][0]:.2f} on {os.cpu_count()} cores")
+               f"{period_us:.0f} µs period; CPU {_fmt(w.get('cpu_p50_us'))} µs of it), p99 {w['p99_us']:.0f} µs; "
+               f"late {w['late_pct']:.1f} %; process CPU {r['cpu_pct'][worst_node]:.0f} % of a core, main thread "
+               f"preempted {_fmt(th.get('involuntary_per_s'))} times/s; load {r['load'][0]:.2f} on "
+               f"{os.cpu_count()} cores")
         lines.append(f"| {name.replace('-', ' ')}: missed < {bound:g} % | {w['missed_pct']:.2f} % | "
                      f"{'yes' if ok else 'no' + gap} | {why} |")
         fifo = by.get(name + "-fifo")
