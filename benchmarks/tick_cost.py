@@ -215,6 +215,7 @@ class Variant:
     i: int = 0
     wall_us: list[list[float]] = field(default_factory=list)
     cpu_us: list[list[float]] = field(default_factory=list)
+    inputs_cpu_us: list[float] = field(default_factory=list)  # per block: mean CPU of the input callbacks
 
 
 def run_block(v: Variant, feed: Feed, n: int, period_s: float = 0.0) -> None:
@@ -224,9 +225,12 @@ def run_block(v: Variant, feed: Feed, n: int, period_s: float = 0.0) -> None:
     pc, tt = time.perf_counter_ns, time.thread_time_ns
     next_ns = pc()
     clock = v.node._fake_now_ns
+    inputs_ns = 0
     for k in range(n):
         clock[0] += TICK_NS
+        f0 = tt()
         feed.apply(v.node, v.i, clock[0])
+        inputs_ns += tt() - f0
         v.i += 1
         if period_s > 0.0:
             next_ns += int(period_s * 1e9)
@@ -239,6 +243,7 @@ def run_block(v: Variant, feed: Feed, n: int, period_s: float = 0.0) -> None:
         wall[k], cpu[k] = (w1 - w0) * 1e-3, (c1 - c0) * 1e-3
     v.wall_us.append(wall)
     v.cpu_us.append(cpu)
+    v.inputs_cpu_us.append(inputs_ns * 1e-3 / n)
 
 
 def compare(variants: list[Variant], feed: Feed, ticks: int, rounds: int, warm: int = 400,
@@ -248,6 +253,7 @@ def compare(variants: list[Variant], feed: Feed, ticks: int, rounds: int, warm: 
         run_block(v, feed, warm)
         v.wall_us.clear()
         v.cpu_us.clear()
+        v.inputs_cpu_us.clear()
     for r in range(rounds):
         order = variants if r % 2 == 0 else variants[::-1]
         for v in order:
@@ -262,6 +268,7 @@ def compare(variants: list[Variant], feed: Feed, ticks: int, rounds: int, warm: 
             "wall_p50_us": statistics.median(wall_med),
             "cpu_p50_us": statistics.median(cpu_med),
             "wall_p99_us": float(np.percentile(np.concatenate(v.wall_us), 99)),
+            "inputs_cpu_us": statistics.median(v.inputs_cpu_us),
             "wall_ratio": statistics.median(a / b for a, b in zip(wall_med, map(statistics.median, base.wall_us),
                                                                    strict=True)),
             "cpu_ratio": statistics.median(a / b for a, b in zip(cpu_med, map(statistics.median, base.cpu_us),
@@ -389,11 +396,14 @@ def main(argv: list[str] | None = None) -> int:
         res = compare(variants, feed, args.ticks, args.rounds, period_s=period_s)
         print(f"{args.rounds} rounds × {args.ticks} ticks per variant, interleaved, {args.rate_hz:g} Hz inputs; "
               f"optimised with monitor_decimation {args.decimation}")
-        print("| variant | state | wall p50 µs | CPU p50 µs | wall p99 µs | wall ratio | CPU ratio |")
-        print("|---|---|---|---|---|---|---|")
+        print("| variant | state | wall p50 µs | CPU p50 µs | wall p99 µs | wall ratio | CPU ratio "
+              "| input callbacks CPU µs per tick |")
+        print("|---|---|---|---|---|---|---|---|")
         for name, r in res.items():
             print(f"| {name} | {r['state']} | {r['wall_p50_us']:.1f} | {r['cpu_p50_us']:.1f} | {r['wall_p99_us']:.0f} "
-                  f"| {r['wall_ratio']:.3f} | {r['cpu_ratio']:.3f} |")
+                  f"| {r['wall_ratio']:.3f} | {r['cpu_ratio']:.3f} | {r['inputs_cpu_us']:.1f} |")
+        print("Input callbacks: the Vicon (every 5th tick) and joint-state (every 2nd) callbacks with the feed's "
+              "message fill, mean per tick (the reference variant replays the old Vicon callback).")
         for node in (ref, mid, opt):
             node.destroy_node()
     finally:
