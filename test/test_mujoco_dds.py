@@ -8,12 +8,12 @@ import pytest
 pytest.importorskip("mujoco")
 
 
-def test_lockstep_and_real_time_dds_agree_on_the_outcome_of_a_standing_bottle(ros_context) -> None:
+@pytest.mark.parametrize("seed", [1, 2, 5])  # ~20-60 s each in real time (the trial's 9 s, start-up, load)
+def test_lockstep_and_real_time_dds_agree_on_the_outcome_of_a_standing_bottle(ros_context, seed) -> None:
     from coupled_ds_ros.sim.grasp_sim import run_scenario
     from coupled_ds_ros.sim.mujoco.trial import default_ds, run_trial
     from coupled_ds_ros.sim.ur5e_mujoco import spec_for
 
-    seed = 1
     lockstep = run_trial(spec_for(seed, "static"), ds=default_ds("side"))
     run = run_scenario("static", seed=seed, ds=default_ds("side"), physics=True, progress=False,
                        context=ros_context)  # fmt: skip

@@ -337,11 +337,15 @@ class GraspSim:
             while True:
                 self.executor.spin_once(timeout_sec=0.01)
                 t = time.monotonic() - self._t0
-                if t >= duration_s:
-                    break
                 if self.physics:
-                    if self.sim.monitor.decided:  # success (lifted and held) or a failure class
-                        break
+                    # The trial's budget is simulated time, as in the lock-step runner: on a loaded machine
+                    # ur5e_mujoco falls behind the wall clock, and a wall-clock budget cut the 2 s hold of a
+                    # lifted bottle short ("slipped", seed 5 of test_mujoco_dds at load 10 on 2 cores).
+                    # The wall clock still ends a run that makes no progress.
+                    if self.sim.monitor.decided or self.sim.world.time_s >= duration_s or t >= 3.0 * duration_s:
+                        break  # decided: success (lifted and held) or a failure class
+                elif t >= duration_s:
+                    break
                 elif self._done_at_s is None and self._settled():
                     self._done_at_s = t  # the outcome is settled (a missed grasp is retried first)
                 done_at = self._done_at_s
