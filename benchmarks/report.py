@@ -272,9 +272,16 @@ def _n_fit(speed_row: dict) -> str:
 # -------------------------------------------------------------------------------- findings
 
 
+#: shapes whose fit the package refused (``UnsafeModelError``), per variant: (name, message); set by run.py.
+REFUSED: dict[str, list[tuple[str, str]]] = {}
+
+
 def findings(variants: dict[str, list[CaseResult]]) -> str:
     """What the numbers say about the DS, derived from the rows (so it stays true when re-run)."""
     out: list[str] = []
+    for name, refused in REFUSED.items():
+        out.append(f"- **{name}: the fit of {len(refused)} shape(s) was refused** by the fit-time rollout check "
+                   "(not scored above): " + "; ".join(f"{n}: {m}" for n, m in refused))  # fmt: skip
     for name, cases in variants.items():
         if name == "default demo" or not cases:
             continue

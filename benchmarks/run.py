@@ -26,7 +26,7 @@ import numpy as np
 from benchmarks import figures, lasa, protocol, report
 from benchmarks.peers import have_dmp
 from benchmarks.speed import run_speed
-from coupled_ds_ros.core.coupled_ds import DSSettings
+from coupled_ds_ros.core.coupled_ds import DSSettings, UnsafeModelError
 from coupled_ds_ros.core.diffeomorphism import FitSettings
 
 REPO = Path(__file__).resolve().parent.parent
@@ -119,7 +119,12 @@ def main(argv: list[str] | None = None) -> int:
             shape = lasa.load_shape(name)
             demos = shape.demos(pose=key == "pose")
             starts = n_starts if key == "pose" else lasa_starts
-            cases.append(protocol.evaluate_case(name, VARIANT_NAMES[key], demos[0], demos[1:], settings, starts))
+            try:
+                cases.append(protocol.evaluate_case(name, VARIANT_NAMES[key], demos[0], demos[1:], settings, starts))
+            except UnsafeModelError as e:  # the package refuses the fit: reported, not scored
+                report.REFUSED.setdefault(VARIANT_NAMES[key], []).append((name, str(e)))
+                print(f"{VARIANT_NAMES[key]:10s} {name:17s} {e}", flush=True)
+                continue
             r = cases[-1].row
             print(f"{VARIANT_NAMES[key]:10s} {name:17s} RMSE {100 * r['ds_rmse_rel']:.2f} %"
                   f"  θ {r['ds_ori_mean_rad']:.4f}"

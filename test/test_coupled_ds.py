@@ -160,3 +160,38 @@ def test_hysteresis_holds_one_side_at_180_degrees_while_stateless_evaluation_fli
     assert len(signs) == 1  # no chatter under noise across the 180° boundary
     far_past = quat.exp((np.pi + np.deg2rad(30)) / 2 * z)  # beyond δ: the short way wins again
     assert np.sign(ev(x, far_past)[5]) != signs.pop()
+
+
+def test_a_fit_refused_by_the_rollout_check_is_refit_with_gentler_steps_before_it_is_refused(monkeypatch):
+    """The fallback of CoupledDS.fit: β = 0.4, then μ = 0.6; only a fit whose check passes is returned,
+    and the refusal names every attempt."""
+    from coupled_ds_ros.core import coupled_ds as cds
+    from coupled_ds_ros.core.default_demo import make_default_demonstration
+    from coupled_ds_ros.core.demonstration import validate
+
+    demo = validate(*make_default_demonstration())
+    real = cds.check_rollouts
+    seen = []
+
+    def check(ds, n_starts=32, seed=0, passes=lambda fit: fit.margin < 0.9):
+        seen.append((ds.settings.fit.beta, ds.settings.fit.margin))
+        c = real(ds, 4, seed)
+        ok = passes(ds.settings.fit)
+        return cds.RolloutCheck(c.n_starts, c.max_linear_m_s, c.linear_limit_m_s if ok else 0.0,
+                                c.max_angular_rad_s, c.angular_limit_rad_s, c.max_turn_excess_rad,
+                                c.worst_turn_start)  # fmt: skip
+
+    monkeypatch.setattr(cds, "check_rollouts", check)
+    ds = cds.CoupledDS.fit(demo, cds.DSSettings(check_starts=4))
+    assert seen == [(0.5, 0.9), (0.4, 0.9), (0.5, 0.6)]
+    assert (ds.settings.fit.beta, ds.settings.fit.margin) == (0.5, 0.6) and ds.rollout_check.ok
+    seen.clear()
+    monkeypatch.setattr(cds, "check_rollouts", lambda ds, n, seed=0: check(ds, n, seed, passes=lambda f: False))
+    with pytest.raises(cds.UnsafeModelError, match=r"^fit refused: rollouts .*; refit with β = 0.4: rollouts .*; "
+                                                   r"refit with μ = 0.6: rollouts "):  # fmt: skip
+        cds.CoupledDS.fit(demo, cds.DSSettings(check_starts=4))
+    assert len(seen) == 3
+    seen.clear()  # settings already as gentle as a fallback: no refit with the same settings
+    with pytest.raises(cds.UnsafeModelError):
+        cds.CoupledDS.fit(demo, cds.DSSettings(check_starts=4, fit=cds.FitSettings(beta=0.3, margin=0.5)))
+    assert seen == [(0.3, 0.5)]

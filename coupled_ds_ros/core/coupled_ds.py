@@ -16,7 +16,7 @@ and :class:`TwistEvaluator` (compiled, one pose per call: the control tick).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -125,6 +125,28 @@ class CoupledDS:
         s = settings or DSSettings()
         check_rotation_range(demonstration)
         demo_b = to_grasp_frame(demonstration, s.n_samples)
+        ds = cls._fit_grasp_frame(demo_b, s)
+        if s.check_starts > 0:
+            ds.rollout_check = check_rollouts(ds, s.check_starts)
+            tried = [ds.rollout_check.describe()]
+            # A refused fit is an ill-conditioned Φ1 (LASA BendedLine: a speed spike of 1 m/s where
+            # σ_min(J_h1) ~ 2e-4): refit with gentler greedy steps before refusing (docs/method.md §1(e)).
+            for change in FALLBACK_FITS:
+                if ds.rollout_check.ok:
+                    break
+                fit_m = replace(s.fit, **{k: min(v, getattr(s.fit, k)) for k, v in change.items()})
+                if fit_m == s.fit:
+                    continue
+                ds = cls._fit_grasp_frame(demo_b, replace(s, fit=fit_m))
+                ds.rollout_check = check_rollouts(ds, s.check_starts)
+                label = ", ".join(f"{_FIT_SYMBOLS[k]} = {getattr(fit_m, k):g}" for k in change)
+                tried.append(f"{label}: {ds.rollout_check.describe()}")
+            if not ds.rollout_check.ok:
+                raise UnsafeModelError("fit refused: " + "; refit with ".join(tried))
+        return ds
+
+    @classmethod
+    def _fit_grasp_frame(cls, demo_b: GraspFrameDemonstration, s: DSSettings) -> CoupledDS:
         A_x, A_q, D_q = latent_trajectories(demo_b)
         phi1, rep1 = fit_pose_diffeomorphism(A_x, A_q, demo_b.x, demo_b.q, s.fit, translate=True)
         phi2, rep2 = fit_pose_diffeomorphism(A_x, D_q, A_x, A_q, s.fit, translate=False)
@@ -133,12 +155,7 @@ class CoupledDS:
         u = x1 / length
         P = -(np.outer(u, u) + s.lambda2 * (np.eye(3) - np.outer(u, u)))
         v_lat = length / demo_b.duration_s
-        ds = cls(phi1, phi2, P, v_lat, s.r0_fraction * length, demo_b, s, {"phi1": rep1, "phi2": rep2})
-        if s.check_starts > 0:
-            ds.rollout_check = check_rollouts(ds, s.check_starts)
-            if not ds.rollout_check.ok:
-                raise UnsafeModelError(f"fit refused: {ds.rollout_check.describe()}")
-        return ds
+        return cls(phi1, phi2, P, v_lat, s.r0_fraction * length, demo_b, s, {"phi1": rep1, "phi2": rep2})
 
     @property
     def lambda1(self) -> float:
@@ -285,6 +302,10 @@ class UnsafeModelError(ValueError):
     """A fitted model whose rollouts exceed the speed or turning bounds of :func:`check_rollouts`."""
 
 
+#: the refits, in order, when a fit fails the rollout check (each value only if below the settings'):
+#: a smaller β (shorter steps) and a smaller invertibility margin μ (less distortion per step).
+FALLBACK_FITS: tuple[dict[str, float], ...] = ({"beta": 0.4}, {"margin": 0.6})
+_FIT_SYMBOLS = {"beta": "β", "margin": "μ"}
 #: starts of the rollout check lie within this many demonstration extents of the goal.
 CHECK_EXTENT_FACTOR = 3.0
 #: linear speed bound: this times the demonstration's peak speed (good fits
