@@ -37,6 +37,10 @@ CYCLE_S = 1.0 / 250.0
 #: measures against 50 ms; the test suite, which shares the machine with everything else, sets a wider
 #: slack through COUPLED_DS_FAULT_SLACK_S (timing figures belong in docs/reliability.md, not in flaky tests).
 SLACK_S = float(os.environ.get("COUPLED_DS_FAULT_SLACK_S", "0.05"))
+#: a stop for bad or stale input ramps down (issue 15: no one-cycle step to zero): from the IK's speed limit
+#: at its acceleration limit, 1.5 rad/s at 10 rad/s² (ik_node defaults; max_stop_time_s = 0.3 s only
+#: shortens stops from faster speeds). Every bound on a ramped stop adds it.
+IK_STOP_RAMP_S = 1.5 / 10.0
 
 
 @dataclass
@@ -151,7 +155,7 @@ def repro(name: str) -> str:
 #: worst time from the start of a Vicon gap to a zero joint command: target_node's timeout is inside
 #: ds_node's target_timeout_s (0.25 s), then the IK decelerates at its acceleration limit
 #: (1.5 rad/s at 10 rad/s² = 0.15 s) to an exact zero.
-VICON_GAP_ZERO_BOUND_S = 0.25 + 1.5 / 10.0 + SLACK_S
+VICON_GAP_ZERO_BOUND_S = 0.25 + IK_STOP_RAMP_S + SLACK_S
 
 
 def vicon_dropped_case(name: str, fault: inj.ViconFault, reasons: tuple[str, ...], duration_s: float = 1.0,
@@ -329,9 +333,9 @@ def wrong_frame_case(ctx: Any, ds: CoupledDS) -> Outcome:
 
 # ---------------------------------------------------------------------------- joint states
 
-#: a rejected joint state gives zeros on the next IK cycle; a missing one within command_timeout_s
-JS_REJECT_ZERO_BOUND_S = 2 * CYCLE_S + SLACK_S
-JS_STALE_ZERO_BOUND_S = 0.1 + 2 * CYCLE_S + SLACK_S
+#: a rejected joint state starts the stop ramp on the next IK cycle; a missing one after command_timeout_s
+JS_REJECT_ZERO_BOUND_S = 2 * CYCLE_S + IK_STOP_RAMP_S + SLACK_S
+JS_STALE_ZERO_BOUND_S = 0.1 + 2 * CYCLE_S + IK_STOP_RAMP_S + SLACK_S
 
 
 def joint_state_case(name: str, fault: inj.JointStateFault, bound_s: float | None, notes: str = "",
@@ -361,8 +365,8 @@ def joint_state_case(name: str, fault: inj.JointStateFault, bound_s: float | Non
 
 # --------------------------------------------------------------------------------- twists
 
-TWIST_REJECT_ZERO_BOUND_S = 2 * CYCLE_S + SLACK_S
-TWIST_STALE_ZERO_BOUND_S = 0.1 + 2 * CYCLE_S + SLACK_S
+TWIST_REJECT_ZERO_BOUND_S = 2 * CYCLE_S + IK_STOP_RAMP_S + SLACK_S
+TWIST_STALE_ZERO_BOUND_S = 0.1 + 2 * CYCLE_S + IK_STOP_RAMP_S + SLACK_S
 
 
 def twist_case(name: str, fault: inj.TwistFault, bound_s: float | None, notes: str = "") -> Callable[..., Outcome]:

@@ -26,7 +26,7 @@ from rclpy.context import Context
 
 from coupled_ds_ros.core.coupled_ds import CoupledDS
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES, ArmKinematics
-from faults.cases import CYCLE_S, SLACK_S, Outcome
+from faults.cases import CYCLE_S, IK_STOP_RAMP_S, SLACK_S, Outcome
 from faults.recorder import Recorder
 
 RATE_HZ = 250.0
@@ -161,7 +161,7 @@ def kill_ds_node_case(ctx: Any, ds: CoupledDS) -> Outcome:
     name = "kill_ds_node"
     out = Outcome(name, "Processes", repro=f"python faults/run.py --case {name}",
                   notes="SIGKILL ds_node mid-motion, then restart it")
-    bound_s = IK_COMMAND_TIMEOUT_S + 2 * CYCLE_S + SLACK_S
+    bound_s = IK_COMMAND_TIMEOUT_S + 2 * CYCLE_S + IK_STOP_RAMP_S + SLACK_S  # the twist goes stale: ramped stop
     with tempfile.TemporaryDirectory(prefix="faults_kill_ds_") as tmp:
         loop = Loop(ds, Path(tmp))
         try:

@@ -31,7 +31,9 @@ target on the wire; no commanded joint speed above the IK limit (1.5 rad/s); no 
 velocity that flips sign, beyond ±{swing} rad/s, more than {flips:g} times within any 1 s window); no
 joint driven into a position bound. "Time to zero" is from the fault to the first all-zero command
 received, and is only given where stopping is the safe reaction; "bound" is what it must be within
-(the node timeout involved + 2 cycles + 50 ms of DDS/executor slack).
+(the node timeout involved + 2 cycles + the stop ramp, 1.5 rad/s at 10 rad/s² = 0.15 s, + 50 ms of
+DDS/executor slack; the untrusted-graph joint-state cases count from the first intruder message that
+arrived, by its stamp, and allow the configured `max_stop_time_s` for the ramp).
 
 **Non-finite messages published by the nodes in all runs: {non_finite}.** ({verdict})
 
