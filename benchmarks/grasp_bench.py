@@ -33,20 +33,25 @@ from coupled_ds_ros.sim.mujoco.trial import DEMONSTRATIONS, TrialResult, default
 
 FIXES = {
     Failure.PUSHED_AWAY: (
-        "the robot touched the bottle before the close although the DS holds a stand-off behind a moving target. "
-        "During a Vicon dropout longer than target_node's 0.2 s timeout the target goes stale and the arm "
-        "stops while the person walks on, into the open fingers: extrapolate the target with its twist through "
-        "short dropouts instead of stopping. A push deflects the arm by centimetres: a larger stand-off while "
-        "the target moves, or a stand-off that grows with the tracking error."),
+        "the robot touched the bottle before the close although the DS holds a stand-off (ds_node standoff_m) "
+        "behind a moving target and target_node extrapolates the target through Vicon dropouts of up to "
+        "extrapolate_s: a push deflected the arm by centimetres, or the bottle moved faster or turned sooner than "
+        "the arm followed; a stand-off that grows with the tracking error, or a slower approach while it is large."),
     Failure.KNOCKED_OVER: "the approach tipped the free bottle: approach along z_G only in the last centimetres.",
     Failure.CLOSED_ON_NOTHING: "the bottle was not between the pads at the close: tighter close tolerance, or "
                                "re-check the target pose just before closing.",
     Failure.SLIPPED: "more grip force, or a slower lift.",
-    Failure.TIMED_OUT: "the close gate (target at rest, 5 mm / 0.05 rad for 0.3 s) never held: look at the "
-                       "target-speed gate against the Vicon noise.",
-    Failure.UNSAFE: "a joint torque or speed limit was exceeded (a real UR would protective-stop): a link met "
-                    "the table (look at the replay's posture: the wrist branch, the elbow), or a push. Keep the "
-                    "links off the table in the IK (a clearance constraint, not only the TCP workspace guard).",
+    Failure.TIMED_OUT: "the close gate (target at rest, 5 mm / 0.05 rad for 0.3 s) never held. One cause, seen in "
+                       "replays: the DS turned the gripper from pointing down towards the side grasp while the TCP "
+                       "was still ~0.35 m from the base, wrist 2 reached the trials' 0.4 rad bound, and the other "
+                       "five joints folded the arm (shoulder lift past −π, elbow ≈ 3 rad) instead of reaching out; "
+                       "the link clearance keeps it off the table and it stays there. What would fix that: reach "
+                       "out before turning (the demonstration, or a home further from the base), or an IK that "
+                       "changes the posture to leave the wrist-2 bound. Else look at the target-speed gate "
+                       "against the Vicon noise.",
+    Failure.UNSAFE: "a joint torque or speed limit was exceeded (a real UR would protective-stop): a push, or a "
+                    "link on something the IK's link clearance does not cover (it keeps the UR5e's elbow, "
+                    "forearm and wrist housings 2 cm above the table top; look at the replay's posture).",
 }
 
 
@@ -253,7 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.write_text(json.dumps([{"seed": r.seed, "outcome": r.outcome, "time_to_grasp_s": r.time_to_grasp_s,
                                           "close_error_m": r.close_error_m, "close_error_rad": r.close_error_rad,
-                                          "spec": r.spec, "vicon": r.vicon} for r in results], indent=1))
+                                          "spec": r.spec, "vicon": r.vicon, "sim_time_s": r.sim_time_s,
+                                          "wall_time_s": r.wall_time_s} for r in results], indent=1))
     k = sum(r.success for r in results)
     lo, hi = wilson(k, len(results))
     print(f"{k}/{len(results)} trials succeeded (95 % Wilson {100 * lo:.1f}–{100 * hi:.1f} %); wrote {args.output}")
