@@ -40,6 +40,9 @@ class Harness:
         self.sim.executor.remove_node(self.sim.vicon)  # fault_vicon publishes instead
         # ... and fake_vicon's publisher leaves the graph: target_node refuses two Vicon sources (issue 15)
         self.sim.vicon.destroy_publisher(self.sim.vicon._pub)
+        # ... and its timer stops, so a case that spins it for its parameter services (parameters_refused)
+        # does not publish on the destroyed publisher (InvalidHandle in the full run)
+        self.sim.vicon._timer.cancel()
         if motion is not None:
             self.sim.vicon.motion = motion  # also the ground truth of GraspSim's own recorder
         if initial_q_rad is not None:

@@ -155,7 +155,8 @@ def validate(values: dict[str, Any]) -> str | None:
         reason = _quat_reason(name, values[name])
         if reason:
             return reason
-    return None
+    # the rest of what the tracker checks (e.g. occluded_position_m): refused here, not raised by reconfigure
+    return tracker_config_from(values).problem() or None
 
 
 def tracker_config_from(values: dict[str, Any]) -> TrackerConfig:
