@@ -149,10 +149,12 @@ def churn_case(ctx: Any, ds: Any) -> Outcome:
 
 def main() -> int:
     import argparse
-    import random
+
+    from coupled_ds_ros.tools.domains import claim_domain
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randint(150, 169)))
+    domain = claim_domain()  # held until the process ends
+    os.environ["ROS_DOMAIN_ID"] = str(domain.domain_id)
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--joins", type=int, default=10)
     args = parser.parse_args()

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
 import sys
 import tempfile
 import time
@@ -24,9 +23,9 @@ if __package__ in (None, ""):  # `python faults/run.py`: make the checkout impor
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randint(150, 169)))
 os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="faults_log_"))
 
+from coupled_ds_ros.tools.domains import claim_domain
 from faults.cases import Case, Outcome, catalogue
 
 
@@ -54,6 +53,10 @@ def run_cases(cases: list[Case], progress: bool = True) -> list[Outcome]:
     outcomes = []
     for case in cases:
         t0 = time.monotonic()
+        # a domain of the case's own (its processes inherit it): nothing of another run or an earlier case's
+        # killed processes on it (tools/domains.py)
+        domain = claim_domain()
+        os.environ["ROS_DOMAIN_ID"] = str(domain.domain_id)
         ctx = None
         if case.in_process:
             ctx = Context()
@@ -66,6 +69,7 @@ def run_cases(cases: list[Case], progress: bool = True) -> list[Outcome]:
         finally:
             if ctx is not None:
                 rclpy.try_shutdown(context=ctx)
+            domain.release()
         outcome.measured["wall_s"] = round(time.monotonic() - t0, 1)
         outcomes.append(outcome)
         if progress:

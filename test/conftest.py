@@ -1,41 +1,42 @@
 """Shared fixtures. DDS stays on loopback, each test on a domain of its own (see ``ros_context``)."""
 
 import os
-import random
 import tempfile
 from collections.abc import Callable, Iterator
 from typing import Any
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randint(100, 200)))
-os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="coupled_ds_ros_log_"))
-os.environ.setdefault("MPLBACKEND", "Agg")
-
 import pytest
 
-_SESSION_DOMAIN = int(os.environ["ROS_DOMAIN_ID"])
-_tests_run = 0
+from coupled_ds_ros.tools.domains import claim_domain
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+# Never the user's ROS_DOMAIN_ID (a robot may be on it) nor another run's: a domain of this session's own for
+# what runs outside ``ros_context``, held until the session ends.
+_SESSION_DOMAIN = claim_domain()
+os.environ["ROS_DOMAIN_ID"] = str(_SESSION_DOMAIN.domain_id)
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="coupled_ds_ros_log_"))
+os.environ.setdefault("MPLBACKEND", "Agg")
 
 
 @pytest.fixture
 def ros_context(monkeypatch):
     """A fresh rclpy context on a domain of this test's own, shut down after the test.
 
-    Each test gets the next domain (the processes it starts inherit it through ``ROS_DOMAIN_ID``): the
-    endpoints of a previous test's participants can linger in discovery until their lease expires, and every
+    The domain is claimed from ``coupled_ds_ros.tools.domains`` (the processes the test starts inherit it
+    through ``ROS_DOMAIN_ID``): no other run on this machine holds it, and none left it within the last
+    ~20 s — the endpoints of a killed participant linger in discovery until their lease expires, and every
     node here faults when an input has a second publisher, which a leftover would be.
     """
     import rclpy
     from rclpy.context import Context
 
-    global _tests_run
-    _tests_run += 1
-    domain = 100 + (_SESSION_DOMAIN - 100 + _tests_run) % 101  # 100 … 200, all valid Fast DDS domains
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+    claim = claim_domain()
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(claim.domain_id))
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
+    rclpy.init(context=ctx, domain_id=claim.domain_id)
     yield ctx
     rclpy.try_shutdown(context=ctx)
+    claim.release()
 
 
 @pytest.fixture(scope="session")
