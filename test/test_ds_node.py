@@ -212,8 +212,12 @@ def test_markers_predicted_path_and_field_on_request(ros_context, default_ds):
 
         client = r.probe.create_client(Trigger, "/ds_node/publish_field")
         assert client.wait_for_service(timeout_sec=2.0)
-        future = client.call_async(Trigger.Request())
-        assert r.spin_until(future.done)
+        for _ in range(20):  # the worker may be drawing the path right then: "busy, try again", as a user would
+            future = client.call_async(Trigger.Request())
+            assert r.spin_until(future.done)
+            if "busy" not in future.result().message:
+                break
+            r.spin_until(lambda: False, timeout_s=0.2)
         assert future.result().success, future.result().message
         assert r.spin_until(lambda: any(m.ns == "vector_field" for a in arrays for m in a.markers))
         field = next(m for a in arrays for m in a.markers if m.ns == "vector_field")
