@@ -29,7 +29,14 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from coupled_ds_ros.sim.mujoco.outcome import Failure  # noqa: E402
-from coupled_ds_ros.sim.mujoco.trial import DEMONSTRATIONS, TrialResult, default_ds, random_trial, run_trial  # noqa: E402
+from coupled_ds_ros.sim.mujoco.trial import (  # noqa: E402
+    DEMONSTRATIONS,
+    DS_OVERRIDES,
+    TrialResult,
+    default_ds,
+    random_trial,
+    run_trial,
+)
 
 FIXES = {
     Failure.PUSHED_AWAY: (
@@ -105,7 +112,7 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
     pushes_ok = sorted(r.spec["push"]["magnitude_n"] for r in ok if r.spec["push"])
     pushes_fail = sorted(r.spec["push"]["magnitude_n"] for r in results if not r.success and r.spec["push"])
     sim_s = sum(r.sim_time_s for r in results)
-    so = f"{node_defaults('ds_node', 'standoff_m') * 100:g}"
+    so = f"{DS_OVERRIDES['standoff_m'] * 100:g}"
     ex = f"{node_defaults('target_node', 'extrapolate_s'):g}"
     lines = [
         "# Grasp success in contact physics",
@@ -201,10 +208,14 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
         "0.5 kg Ø 65 × 200 mm bottle (friction 0.5 on the table), a mocap hand welded to it until the put-down.",
         "- Control: the package's own control objects wired as the composed `grasp_controller` wires them "
         "(TargetMonitor → DsController → IkSupervisor, coupled_ds_ros/sim/mujoco/trial.py), in lock-step at "
-        f"500 Hz with the nodes' declared parameter defaults (DS stand-off {so} cm behind a moving target, "
-        f"the target extrapolated with its twist through Vicon dropouts for up to {ex} s, close "
-        "after 0.3 s within 5 mm / 0.05 rad of a target at rest, missed-grasp retry), except two ik_node "
-        "parameters: `post_grasp_lift_m` 0.10 (default 0: the criterion needs the lift) and a "
+        f"500 Hz with the nodes' declared parameter defaults (the target extrapolated with its twist through "
+        f"Vicon dropouts for up to {ex} s, DS stand-off 5 cm behind a moving target, close "
+        "after 0.3 s within 5 mm / 0.05 rad of a target at rest, missed-grasp retry), except ds_node's "
+        f"`standoff_m` {so} cm (`DS_OVERRIDES` in trial.py: at 5 cm the fingertips touched carried bottles) and "
+        "three ik_node "
+        "parameters: `post_grasp_lift_m` 0.10 (default 0: the criterion needs the lift), "
+        "`link_clearance_enabled` true (default false; the elbow, forearm and wrist housings kept 2 cm above the "
+        "table: a folded arm hit it with full torque) and a "
         "`robot_description` that limits wrist 2 to [0.4, π − 0.4] rad (the shipped URDF allows ±2π; why: "
         "`WRIST_2_RANGE_RAD` in trial.py — without it the IK can turn wrist 2 through its singularity into "
         "the branch that puts wrist 1 below wrist 2, next to the table). The gripper "

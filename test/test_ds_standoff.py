@@ -57,13 +57,13 @@ def test_standoff_is_released_for_a_still_bottle_under_one_millimetre_of_vicon_n
     feed = Feed(ctrl)
     feed.run(lambda t: P_O + np.array([0.0, 0.1 * t, 0.0]), 1.0, 0.0)
     cfg = ctrl.config
-    assert ctrl.standoff_now_m == cfg.standoff_m == 0.08  # the default (5 cm touched a carried bottle, issue 12)
+    assert ctrl.standoff_now_m == cfg.standoff_m == 0.05  # the default
     still = P_O + np.array([0.0, 0.1, 0.0])
     trace = feed.run(lambda t: still, 3.0, 0.001, seed=3)
     released = [t for t, s in trace if s == 0.0]
     assert released, "the stand-off never shrank to zero"
     # the twist estimate of the stopped carry decays below 0.06 m/s (~0.2 s), then one rested window (0.3 s),
-    # then 8 cm at 0.05 m/s (1.6 s); and it never snapped back once released
+    # then 5 cm at 0.05 m/s (1 s); and it never snapped back once released
     assert released[0] <= 0.2 + cfg.standoff_hold_s + cfg.standoff_m / cfg.standoff_rate_m_s + 0.1
     assert all(s == 0.0 for t, s in trace if t >= released[0])
 

@@ -60,7 +60,7 @@ class DsConfig(FromValues):
     max_feedforward_angular_rad_s: float = 1.5
     converged_position_m: float = 0.005
     converged_orientation_rad: float = 0.05
-    standoff_m: float = 0.08
+    standoff_m: float = 0.05
     standoff_speed_m_s: float = 0.03
     standoff_hold_s: float = 0.3
     standoff_rate_m_s: float = 0.05

@@ -35,8 +35,8 @@ class Workspace:
     margin_m: float = 0.05
     #: the links (elbow, forearm, wrists) stay this far above the table plane ``table_z_m``, their downward
     #: motion slowing to zero over ``link_margin_m`` above it (:mod:`coupled_ds_ros.control.link_clearance`);
-    #: ``link_clearance_enabled=False`` (or ``enabled=False``) turns it off. m.
-    link_clearance_enabled: bool = True
+    #: off unless ``link_clearance_enabled`` (and ``enabled``), as ik_node's parameter of that name. m.
+    link_clearance_enabled: bool = False
     link_clearance_m: float = 0.02
     link_margin_m: float = 0.03
 

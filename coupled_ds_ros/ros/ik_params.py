@@ -91,8 +91,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
       0.05, 5.0),
     P("workspace_margin_m", 0.05, "outward TCP motion slows to zero over this distance to a face", "m",
       0.001, 0.5),
-    P("link_clearance_enabled", True, "keep the elbow, forearm and wrist housings above the table top "
-      "(workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it"),
+    P("link_clearance_enabled", False, "keep the elbow, forearm and wrist housings above the table top "
+      "(workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (on in the "
+      "physics trials; off by default: on, it held grasp_sim's kinematic static scenario 7.7 cm short of its "
+      "grasp, cause not yet found)"),
     P("link_clearance_m", 0.02, "lowest allowed height of a link housing's surface above the table top", "m",
       0.0, 0.5),
     P("link_clearance_margin_m", 0.03, "a link's downward motion slows to zero over this distance above "

@@ -217,11 +217,12 @@ class GraspSim:
         self._urcap = None
         extra_nodes: list[Node] = []
         ik_params: dict[str, Any] = {"rate_hz": rate_hz}
+        ds_params: dict[str, Any] = {"rate_hz": rate_hz}
         self.vicon: FakeVicon | None = None
         if physics:
             if gripper != "topic":
                 raise ValueError("--physics drives the simulated 2F-85 through the gripper topic (--gripper topic)")
-            from coupled_ds_ros.sim.mujoco.trial import default_ds, node_configs
+            from coupled_ds_ros.sim.mujoco.trial import DS_OVERRIDES, default_ds, node_configs
             from coupled_ds_ros.sim.ur5e_mujoco import Ur5eMujoco
 
             physics_scenario = "static" if scenario == "static" else "carried"  # ur5e_mujoco's two
@@ -229,6 +230,7 @@ class GraspSim:
             spec = self.sim.spec
             self.scenario = Scenario({}, duration_s=spec.duration_s)
             ik_params.update(node_configs(spec.lift_m, spec.lift_speed_m_s).ik_overrides)
+            ds_params.update(DS_OVERRIDES)
             ds = ds or default_ds("side")
         else:
             vicon = {"seed": seed, **self.scenario.vicon}
@@ -249,13 +251,14 @@ class GraspSim:
             from coupled_ds_ros.ros.grasp_controller import GraspController
 
             grouped = {"rate_hz": rate_hz, **{f"ik.{k}": v for k, v in ik_params.items() if k != "rate_hz"},
+                       **{f"ds.{k}": v for k, v in ds_params.items() if k != "rate_hz"},
                        **{f"target.{k}": v for k, v in self.scenario.target.items()}}
             self.controller = GraspController(ds=ds, parameter_overrides=_params(grouped), **kw)
             self.target, self.ds, self.ik = _ComposedViews.of(self.controller)
             control_nodes = [self.controller]
         elif controller == "nodes":
             self.target = TargetNode(parameter_overrides=_params(self.scenario.target), **kw)
-            self.ds = DsNode(ds=ds, parameter_overrides=_params({"rate_hz": rate_hz}), **kw)
+            self.ds = DsNode(ds=ds, parameter_overrides=_params(ds_params), **kw)
             self.ik = IkNode(parameter_overrides=_params(ik_params), **kw)
             control_nodes = [self.target, self.ds, self.ik]
         else:

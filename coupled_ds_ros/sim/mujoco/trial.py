@@ -68,6 +68,12 @@ CLOCK_OFFSET_S = 1000.0
 
 
 DEMONSTRATIONS = ("side", "default")
+#: ds_node parameters of the physics trials that differ from their defaults (grasp_sim --physics sets them
+#: too): an 8 cm stand-off behind a moving bottle (5 cm: the 2F-85's fingertips, 2 cm past the TCP, were
+#: level with the bottle's widest section and a lateral tracking error touched it: 16 pushed_away of 100 with
+#: the 0.2 s target timeout, docs/grasping.md). Not the node default: with the kinematic simulator's default
+#: demonstration 8 cm left grasp_sim's carried scenario 6.2 mm short of its close gate (cause not yet found).
+DS_OVERRIDES: dict[str, Any] = {"standoff_m": 0.08}
 
 
 @functools.cache
@@ -196,17 +202,19 @@ class NodeConfigs:
 
 def node_configs(lift_m: float = 0.0, lift_speed_m_s: float = 0.05) -> NodeConfigs:
     """What ``target_node``, ``ds_node`` and ``ik_node`` run with by default (their declared parameter
-    defaults, the values ``config/*.yaml`` holds), except for ik_node: ``post_grasp_lift_m`` = ``lift_m``
-    (m), ``lift_speed_m_s`` (m/s) and ``robot_description`` = :func:`trial_robot_description`. Imports the
-    parameter modules (rclpy, no DDS traffic)."""
+    defaults, the values ``config/*.yaml`` holds), except :data:`DS_OVERRIDES` and for ik_node:
+    ``post_grasp_lift_m`` = ``lift_m`` (m), ``lift_speed_m_s`` (m/s), ``robot_description`` =
+    :func:`trial_robot_description` and ``link_clearance_enabled`` (the links kept off the table: a folded arm
+    hit it with full torque). Imports the parameter modules (rclpy, no DDS traffic)."""
     from coupled_ds_ros.ros import ds_node, ik_params, target_params
 
     tv = target_params.default_values()
     dv = {s.name: s.default for s in ds_node.PARAMS}
     iv = {s.name: s.default for s in ik_params.PARAM_SPECS}
     overrides = {"post_grasp_lift_m": lift_m, "lift_speed_m_s": lift_speed_m_s,
-                 "robot_description": trial_robot_description()}
+                 "robot_description": trial_robot_description(), "link_clearance_enabled": True}
     iv.update(overrides)
+    dv.update(DS_OVERRIDES)
     kin = ik_params.kinematics_from(iv, *ik_params.configured_urdf(iv))
     return NodeConfigs(target_params.tracker_config_from(tv), float(tv["timeout_s"]), DsConfig.from_values(dv),
                        ik_params.ik_config_from(iv), ik_params.dls_config_from(iv), ik_params.workspace_from(iv),
