@@ -93,8 +93,8 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
       0.001, 0.5),
     P("link_clearance_enabled", False, "keep the elbow, forearm and wrist housings above the table top "
       "(workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (on in the "
-      "physics trials; off by default: on, it held grasp_sim's kinematic static scenario 7.7 cm short of its "
-      "grasp, cause not yet found)"),
+      "physics trials; off by default: the kinematic simulator's grasp posture puts the wrist 1/forearm housing "
+      "4.6 cm below the plane z = 0, so on it held those scenarios 7.7 cm short of the grasp)"),
     P("link_clearance_m", 0.02, "lowest allowed height of a link housing's surface above the table top", "m",
       0.0, 0.5),
     P("link_clearance_margin_m", 0.03, "a link's downward motion slows to zero over this distance above "
