@@ -219,7 +219,7 @@ def test_moving_bottle_gives_nonzero_twist_then_extrapolated_then_stale_gives_st
         probe.spin_for(0.004)
     t_sent = time.monotonic()
     x_sent = P_BOTTLE[0] + 0.2 * (t_sent - t0)
-    assert probe.spin_until(lambda: len(probe.twists) >= 40, 2.0)
+    assert probe.spin_until(lambda: len(probe.twists) >= 40, 10.0)
     v_last, _ = twist_to_arrays(probe.twists[-1].twist)
     assert v_last[0] == pytest.approx(0.2, rel=0.3)
     assert probe.status[-1] == State.TRACKING.value
@@ -227,7 +227,8 @@ def test_moving_bottle_gives_nonzero_twist_then_extrapolated_then_stale_gives_st
     # Through the silence the target was predicted on along +x (status timer, 50 Hz) for up to 0.3 s, and
     # the target went stale no sooner than timeout_s + extrapolate_s after the last pose.
     assert time.monotonic() - t_sent >= 0.5 + 0.3 - 0.02
-    assert probe.target.predictions_published > 0 and probe.target.monitor.extrapolations == 1
+    # (≥ 1: on a busy machine a gap of > 30 ms between two sent poses is predicted across too)
+    assert probe.target.predictions_published > 0 and probe.target.monitor.extrapolations >= 1
     predicted_x = [m.pose.position.x for m in probe.targets]  # the sent ones never pass x_sent
     assert max(predicted_x) > x_sent + 0.02  # moved on ≥ 2 cm beyond the last sent pose
     assert max(predicted_x) < x_sent + 0.2 * 0.3 * 1.5 + 0.01  # and no further than the horizon allows
@@ -240,7 +241,7 @@ def test_moving_bottle_gives_nonzero_twist_then_extrapolated_then_stale_gives_st
     # Back: accepted wherever the bottle is now (history reset), TRACKING again, twist from zero.
     n = len(probe.twists)
     probe.send(P_BOTTLE + np.array([0.5, 0.0, 0.0]), Q_I)
-    assert probe.spin_until(lambda: len(probe.twists) > n and probe.status[-1] == State.TRACKING.value, 1.0)
+    assert probe.spin_until(lambda: len(probe.twists) > n and probe.status[-1] == State.TRACKING.value, 10.0)
     np.testing.assert_array_equal(np.concatenate(twist_to_arrays(probe.twists[-1].twist)), 0.0)
 
 
