@@ -54,8 +54,8 @@ def run_cases(cases: list[Case], progress: bool = True) -> list[Outcome]:
     for case in cases:
         t0 = time.monotonic()
         # a domain of the case's own (its processes inherit it): nothing of another run or an earlier case's
-        # killed processes on it (tools/domains.py)
-        domain = claim_domain()
+        # killed processes on it (tools/domains.py; 2 min of rest: a case's in-process nodes may outlive it)
+        domain = claim_domain(cool_down_s=120.0)
         os.environ["ROS_DOMAIN_ID"] = str(domain.domain_id)
         ctx = None
         if case.in_process:

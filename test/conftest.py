@@ -2,6 +2,7 @@
 
 import os
 import tempfile
+import weakref
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -25,17 +26,36 @@ def ros_context(monkeypatch):
     The domain is claimed from ``coupled_ds_ros.tools.domains`` (the processes the test starts inherit it
     through ``ROS_DOMAIN_ID``): no other run on this machine holds it, and none left it within the last
     ~20 s — the endpoints of a killed participant linger in discovery until their lease expires, and every
-    node here faults when an input has a second publisher, which a leftover would be.
+    node here faults when an input has a second publisher, which a leftover would be. Every node made on
+    the context is destroyed at the end: a shut-down context whose nodes live on keeps its DDS participant,
+    and so its publishers, on the domain for the next test that gets it.
     """
     import rclpy
     from rclpy.context import Context
+    from rclpy.node import Node
 
     claim = claim_domain()
     monkeypatch.setenv("ROS_DOMAIN_ID", str(claim.domain_id))
     ctx = Context()
     rclpy.init(context=ctx, domain_id=claim.domain_id)
+    made: list[weakref.ref] = []
+    node_init = Node.__init__
+
+    def recording_init(self: Node, *args: Any, **kwargs: Any) -> None:
+        node_init(self, *args, **kwargs)
+        if self.context is ctx:
+            made.append(weakref.ref(self))
+
+    monkeypatch.setattr(Node, "__init__", recording_init)
     yield ctx
     rclpy.try_shutdown(context=ctx)
+    for ref in made:
+        node = ref()
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:  # already destroyed, or its handle gone with the context
+                pass
     claim.release()
 
 

@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from rclpy.executors import Executor, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import Executor, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -55,6 +55,7 @@ from coupled_ds_ros.control.state import State
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.coupled_ds import CoupledDS
 from coupled_ds_ros.core.frames import compose_grasp_pose
+from coupled_ds_ros.ros import realtime
 from coupled_ds_ros.ros.ds_node import DsNode
 from coupled_ds_ros.ros.ik_node import IkNode
 from coupled_ds_ros.ros.target_node import TargetNode, default_values, tracker_config_from
@@ -429,6 +430,9 @@ class GraspSim:
         self.close_bag()
         if self._urcap is not None:
             self._urcap.__exit__(None, None, None)
+        # The executor first: an EventsExecutor keeps a destroyed node's endpoints on the graph until it is
+        # shut down (the next run on this domain would see them as second publishers).
+        self.executor.shutdown(timeout_sec=1.0)
         for node in self.nodes:
             node.destroy_node()
 
@@ -439,22 +443,15 @@ EXECUTORS = ("events", "single", "multi")
 def make_executor(kind: str, context: Any = None) -> Executor:
     """The executor that serves all nodes of the scenario.
 
-    ``events``: rclpy's C++ EventsExecutor (rclpy.experimental): on this 2-core machine it sustains
-    five nodes at 1 kHz each on about half a core. ``single``/``multi``: rclpy's Python
-    SingleThreaded/MultiThreadedExecutor, which rebuild the wait set on every callback: with the
-    five nodes of this loop they cannot hold 500 Hz (``multi`` is the slower one, GIL-bound).
+    ``events`` / ``single``: :func:`coupled_ds_ros.ros.realtime.make_executor`'s (rclpy's C++ EventsExecutor,
+    which sustains five nodes at 1 kHz each on about half a core here; the Python SingleThreadedExecutor,
+    which rebuilds its wait set on every callback and cannot hold 500 Hz with the five nodes of this loop).
+    ``multi``: rclpy's MultiThreadedExecutor, for comparison (slower still, GIL-bound).
     """
-    kw = {"context": context} if context is not None else {}
-    if kind == "events":
-        try:
-            from rclpy.experimental import EventsExecutor
-        except ImportError:  # an older rclpy: fall back to the plain one
-            return SingleThreadedExecutor(**kw)
-        return EventsExecutor(**kw)
     if kind == "multi":
-        return MultiThreadedExecutor(num_threads=2, **kw)
-    if kind == "single":
-        return SingleThreadedExecutor(**kw)
+        return MultiThreadedExecutor(num_threads=2, **({"context": context} if context is not None else {}))
+    if kind in ("events", "single"):
+        return realtime.make_executor(context, kind)
     raise ValueError(f"unknown executor {kind!r}; choose from {', '.join(EXECUTORS)}")
 
 
