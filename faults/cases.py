@@ -753,9 +753,15 @@ def _vicon_cases() -> list[Case]:
         Case("vicon_future_stamp", "Vicon", vicon_robust_case(
             "vicon_future_stamp", inj.stamp_offset(+10.0), 0.5,
             notes="one pose stamped 10 s ahead; later poses look old until the target times out")),
+        # Since issue 15 a stamp is judged against the receiver's clock first: 11.6 days old is too old
+        # (max_stamp_skew_s), not merely not increasing; 0.2 s back (for 0.1 s) is within the 0.5 s skew and
+        # behind the last accepted stamp throughout, so not increasing.
         Case("vicon_past_stamp", "Vicon", d("vicon_past_stamp", inj.stamp_offset(-1e6, once=False),
-                                             ("stamp_not_increasing",), 0.1,
+                                             ("stamp_too_old",), 0.1,
                                              notes="stamps 11.6 days in the past for 0.1 s")),
+        Case("vicon_stamp_backwards", "Vicon", d("vicon_stamp_backwards", inj.stamp_offset(-0.2, once=False),
+                                                  ("stamp_not_increasing",), 0.1,
+                                                  notes="stamps 0.2 s back (within the skew) for 0.1 s")),
         Case("vicon_teleport_spike", "Vicon", d("vicon_teleport_spike", inj.teleport((0.0, 0.5, 0.0), once=True),
                                                  ("outlier",), 0.1, notes="one pose 0.5 m off")),
         Case("vicon_teleport_0_5m", "Vicon", vicon_robust_case(
