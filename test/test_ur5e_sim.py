@@ -27,7 +27,9 @@ from coupled_ds_ros.sim.ur5e_sim import (
     GRIPPER_JOINT,
     PARAM_SPECS,
     PUSH_DURATION_S,
+    PUSH_MAX_JOINT_RAD,
     Ur5eSim,
+    tcp_translation_to_joints,
 )
 
 Q0 = np.array(DEFAULT_INITIAL_POSITIONS_RAD)
@@ -350,3 +352,21 @@ def test_a_protective_stop_gives_hold_and_the_resume_never_jumps_above_the_accel
         executor.shutdown(timeout_sec=1.0)
         for n in (sim, ik, io):
             n.destroy_node()
+
+
+def test_a_tcp_push_lands_where_asked_away_from_singularities_and_never_swings_a_joint_round_near_one():
+    from coupled_ds_ros.core.kinematics import ArmKinematics
+
+    kin = ArmKinematics.from_default()
+    q = Q0[[UR_JOINT_NAMES.index(n) for n in kin.joint_names]]  # model order
+    p0, r0 = kin.fk(q)
+    dp = np.array([0.0, 0.02, 0.03])
+    dq = tcp_translation_to_joints(kin, q, dp)
+    p1, r1 = kin.fk(q + dq)
+    np.testing.assert_allclose(p1 - p0, dp, atol=1e-5)  # m
+    assert quat.distance(r0, r1) < 1e-4  # rad: the orientation is kept
+    # wrist 2 at 0: wrist singular; an 11.7 cm push across it asks more than any joint may give
+    q_sing = q.copy()
+    q_sing[kin.joint_names.index("wrist_2_joint")] = 0.0
+    dq = tcp_translation_to_joints(kin, q_sing, np.array([0.0, 0.1, 0.06]))
+    assert np.all(np.isfinite(dq)) and np.abs(dq).max() <= PUSH_MAX_JOINT_RAD + 1e-12

@@ -61,6 +61,7 @@ DEFAULT_INITIAL_POSITIONS_RAD = (0.0, -1.55, 1.64, -1.67, -1.57, 0.0)
 THROTTLE_S = 2.0
 PUSH_DURATION_S = 0.2  # s, how long a push takes (at least)
 PUSH_MAX_JOINT_SPEED_RAD_S = 3.0  # rad/s, the fastest a push moves a joint (the UR5e's own limit is π)
+PUSH_MAX_JOINT_RAD = 0.6  # rad, the most a TCP push bends any joint (see tcp_translation_to_joints)
 
 P = ParamSpec
 PARAM_SPECS: tuple[ParamSpec, ...] = (
@@ -126,21 +127,29 @@ def parse_pushes(text: str) -> list[Push]:
 
 
 def tcp_translation_to_joints(
-    kin: ArmKinematics, q_rad: np.ndarray, dp_base_m: np.ndarray, iterations: int = 4
+    kin: ArmKinematics, q_rad: np.ndarray, dp_base_m: np.ndarray, iterations: int = 4, damping: float = 0.02
 ) -> np.ndarray:
     """Joint displacement that translates the TCP by ``dp_base_m`` (base frame) and keeps its orientation.
 
-    Newton iterations ``Δq += J⁺ [p_goal − p(q); 2 log(q_goal ⊗ q̄)]`` (pseudo-inverse of the frame
-    Jacobian), so a few-cm push lands within micrometres. Returns Δq (rad), model order.
+    Damped Newton iterations ``Δq += Jᵀ (J Jᵀ + λ² I)⁻¹ [p_goal − p(q); 2 log(q_goal ⊗ q̄)]`` (frame
+    Jacobian, λ = ``damping``), so a few-cm push lands within micrometres away from singularities. Near one
+    the TCP moves less than asked rather than the wrist flipping over (an undamped pseudo-inverse asked
+    6.6 rad of a joint for an 11.7 cm push in make demo's paper scenario, and left the arm folded below the
+    table), and no joint bends more than ``PUSH_MAX_JOINT_RAD``: a person's push does not swing a joint
+    round. Returns Δq (rad), model order.
     """
     p0, r0 = kin.fk(q_rad)
     p_goal = p0 + dp_base_m
     q = np.array(q_rad, dtype=float)
+    damping_6 = damping**2 * np.eye(6)
     for _ in range(iterations):
         p, r = kin.fk(q)
         err = np.concatenate((p_goal - p, 2.0 * quat.log(quat.mul(r0, quat.conj(r)))))
-        q += np.linalg.pinv(kin.jacobian(q), rcond=1e-4) @ err
-    return q - q_rad
+        jac = kin.jacobian(q)
+        q += jac.T @ np.linalg.solve(jac @ jac.T + damping_6, err)
+    dq = q - q_rad
+    peak_rad = float(np.abs(dq).max())
+    return dq * (PUSH_MAX_JOINT_RAD / peak_rad) if peak_rad > PUSH_MAX_JOINT_RAD else dq
 
 
 class Ur5eSim(Node):
