@@ -457,20 +457,9 @@ def _solve_translation_anchors(y_base: np.ndarray, target: np.ndarray | None, wi
         return y[0] - target
 
     v1 = target - y_base[0]
-    for _ in range(30):
-        r = residual(v1)
-        if np.linalg.norm(r) <= 1e-13 * L:
-            break
-        J = np.empty((3, 3))
-        d = 1e-7 * L
-        for k in range(3):
-            e = np.zeros(3)
-            e[k] = d
-            J[:, k] = (residual(v1 + e) - residual(v1 - e)) / (2.0 * d)
-        try:
-            v1 = v1 - np.linalg.solve(J, r)
-        except np.linalg.LinAlgError:
-            return None
+    v1, solved = _newton_3d(residual, v1, 1e-13 * L, 1e-7 * L)
+    if not solved:
+        return None
     if not np.all(np.isfinite(v1)) or width * np.linalg.norm(v1) > _ANCHOR_MARGIN * RHO_V_BOUND:
         return None
     return steps_for(v1)
@@ -500,21 +489,27 @@ def _solve_rotation_anchors(y: np.ndarray, g: np.ndarray, target_q: np.ndarray |
         return quat.log(quat.canonical(quat.mul(target_q, quat.conj(q[0]))))
 
     u1 = quat.log(quat.canonical(quat.mul(target_q, quat.conj(g[0]))))
+    u1, _ = _newton_3d(residual, u1, 1e-13, 1e-7)  # a singular Jacobian: the last iterate stands
+    return steps_for(u1)
+
+
+def _newton_3d(residual, x: np.ndarray, tol: float, fd_step: float) -> tuple[np.ndarray, bool]:
+    """Newton's method on a residual R³ → R³ with a central-difference Jacobian (step ``fd_step``): at most
+    30 iterations, until ‖r‖ ≤ ``tol``. Returns the last iterate and False if a Jacobian was singular."""
     for _ in range(30):
-        r = residual(u1)
-        if np.linalg.norm(r) <= 1e-13:
+        r = residual(x)
+        if np.linalg.norm(r) <= tol:
             break
         J = np.empty((3, 3))
-        d = 1e-7
         for k in range(3):
             e = np.zeros(3)
-            e[k] = d
-            J[:, k] = (residual(u1 + e) - residual(u1 - e)) / (2.0 * d)
+            e[k] = fd_step
+            J[:, k] = (residual(x + e) - residual(x - e)) / (2.0 * fd_step)
         try:
-            u1 = u1 - np.linalg.solve(J, r)
+            x = x - np.linalg.solve(J, r)
         except np.linalg.LinAlgError:
-            break
-    return steps_for(u1)
+            return x, False
+    return x, True
 
 
 def _bounded_argmin(cost, low: float, high: float) -> float:
