@@ -42,7 +42,9 @@ def test_the_composed_controller_grasps_like_the_three_nodes(ros_context, defaul
     run = run_scenario("carried", duration_s=60.0, ds=default_ds, rate_hz=250.0, progress=False,
                        context=ros_context, controller="composed")
     r = run.report
-    assert r["grasped"] and r["grasp_closed_count"] == 1 and r["converged"], r
+    why = (f"{r['final_state']} ({r['final_reason']}), closes {r['grasp_closed_count']}, final error "
+           f"{r['final_position_error_m']} m {r['final_orientation_error_rad']} rad; gate {r['grasp_gate']}")
+    assert r["grasped"] and r["grasp_closed_count"] == 1 and r["converged"], why
     assert r["time_to_grasp_s"] > 8.0  # after the bottle was put down
     assert r["joint_speed_violations"] == 0
 

@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -287,6 +287,22 @@ class IkSupervisor:
 
         return {"joint_states": self.joints.age_s(now_s), "twist": age(self._twist_rx_s),
                 "target": age(self._target_rx_s)}
+
+    @property
+    def last_step_s(self) -> float:
+        """The time of the last :meth:`step` (s, the caller's clock; 0 before the first)."""
+        return self._now_s
+
+    def grasp_gate(self, now_s: float) -> dict[str, Any]:
+        """What the close waits for, for diagnostics: the last TCP-to-grasp errors (m, rad) against their
+        tolerances, the dwell so far (s), whether the target counts as at rest and the gripper as busy."""
+        m, c = self.monitor, self.config
+        return {"position_error_m": m.position_error_m, "position_tolerance_m": m.position_tolerance_m,
+                "orientation_error_rad": m.orientation_error_rad,
+                "orientation_tolerance_rad": m.orientation_tolerance_rad,
+                "dwell_s": m.dwell_elapsed_s(now_s), "target_at_rest": self._target_at_rest(now_s),
+                "target_speed_m_s_rad_s": self._target_speed, "target_age_s": self.input_ages_s(now_s)["target"],
+                "gripper_busy": self.gripper.busy, "target_timeout_s": c.target_timeout_s}
 
     # ------------------------------------------------------------------------------------ cycle
 

@@ -404,6 +404,7 @@ class GraspSim:
             "missed_grasps": int(self.ik.supervisor.missed_grasps),
             "final_state": self.ik.state.value,
             "final_reason": self.ik.supervisor.reason,
+            "grasp_gate": self.ik.supervisor.grasp_gate(self.ik.supervisor.last_step_s),
             "duration_s": last[0] if last else 0.0,
         }
 
