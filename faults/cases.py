@@ -311,14 +311,14 @@ def vicon_occlusion_at_grasp_case(bridge: str) -> Callable[[Any, CoupledDS], Out
 
 
 def wrong_frame_case(ctx: Any, ds: CoupledDS) -> Outcome:
-    """With ``expected_frame_id`` set, poses in another frame are dropped (the default accepts any frame)."""
+    """Poses in a frame other than ``expected_frame_id`` (default ``map``, the fake bridge's) are dropped."""
     name = "vicon_wrong_frame_id"
     out = Outcome(name, "Vicon", repro=repro(name),
-                  notes="target_node checks frame_id only when expected_frame_id is set (default ''): set here "
-                        "to 'vicon_world'. Poses in 'map' for 0.5 s: dropped, the target goes stale.")
+                  notes="target_node's expected_frame_id is left at its default, 'map' (OPT4SMART's world frame, "
+                        "the one the fake bridge publishes in). Poses in 'vicon_world' for 0.5 s: dropped, the "
+                        "target goes stale.")
     window = Window(math.inf, 0.5)
     with Harness(ctx, ds, vicon_fault=inj.wrong_frame("vicon_world"), vicon_window=window) as h:
-        _params(h.sim.target, {"expected_frame_id": "vicon_world"})
         _start(h, window, out)
         h.spin_to(window.end_s + 0.1)
         out.injections = h.vicon.injected
