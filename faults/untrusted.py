@@ -943,9 +943,10 @@ def cases() -> list[Any]:
 
     out = [wrap(sc) for sc in scenarios()]
     out.append(Case("stop_ramp_stale_twist", "Untrusted graph", lambda ctx, ds: stale_ramp_case(ds), in_process=False))
-    from faults.discovery import churn_case
+    from faults.discovery import churn_case, churn_localhost_case
 
     out.append(Case("graph_churn_joins", "Untrusted graph", churn_case, in_process=False))
+    out.append(Case("graph_churn_joins_localhost", "Untrusted graph", churn_localhost_case, in_process=False))
     for sig, verb in ((signal.SIGSTOP, "sigstop"), (signal.SIGKILL, "sigkill")):
         for interface in ("velocity", "position"):
             fn = sigstop_ik_case(interface, sig)

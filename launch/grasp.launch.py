@@ -11,6 +11,11 @@ and a Vicon bridge publishing the bottle's PoseStamped.
 Simulation (the same loop as ``grasp_sim``, one process per node):
     ros2 launch coupled_ds_ros grasp.launch.py sim:=true scenario:=carried
 
+``composed:=true`` runs ``grasp_controller`` (target, DS and IK in one process on one timer, the setup the
+docs recommend on a real robot: docs/ros_loop.md) instead of the three nodes, with
+``grasp_controller_params`` (parameters grouped ``target.``, ``ds.``, ``ik.``); ``model_path`` goes to
+``ds.model_path``.
+
 Two robots side by side: ``namespace:=robot1`` moves every node and every relative topic under /robot1
 (the parameter files are keyed ``/**`` so they apply there). ``vicon_topic`` defaults to the relative
 ``vicon/bottle/bottle`` (= ``/vicon/bottle/bottle`` without a namespace); give an absolute name for a Vicon
@@ -20,7 +25,7 @@ every node cleanly (zeros on the command topics, exit 0).
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition
+from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
@@ -28,6 +33,7 @@ from launch_ros.substitutions import FindPackageShare
 PACKAGE = "coupled_ds_ros"
 VICON_TOPIC = "vicon/bottle/bottle"  # coupled_ds_ros.ros.interfaces.VICON_TOPIC (relative)
 CONTROL_NODES = ("target_node", "ds_node", "ik_node")
+COMPOSED = "grasp_controller"
 SIM_NODES = ("fake_vicon", "ur5e_sim")
 SCENARIOS = ("static", "carried", "occluded", "noisy", "teleport")
 
@@ -46,10 +52,14 @@ def generate_launch_description() -> LaunchDescription:
         )  # fmt: skip
 
     sim = IfCondition(LaunchConfiguration("sim"))
+    composed, separate = IfCondition(LaunchConfiguration("composed")), UnlessCondition(LaunchConfiguration("composed"))
     arguments = [
         DeclareLaunchArgument("namespace", default_value="", description="namespace of every node and topic"),
         DeclareLaunchArgument("sim", default_value="false", choices=["true", "false"],
                               description="start fake_vicon and ur5e_sim instead of the hardware"),
+        DeclareLaunchArgument("composed", default_value="false", choices=["true", "false"],
+                              description="grasp_controller (target, DS and IK in one process, one timer) "
+                                          "instead of target_node, ds_node and ik_node"),
         DeclareLaunchArgument("scenario", default_value="static", choices=list(SCENARIOS),
                               description="fake_vicon's bottle motion (sim:=true)"),
         DeclareLaunchArgument("vicon_topic", default_value=VICON_TOPIC,
@@ -62,13 +72,15 @@ def generate_launch_description() -> LaunchDescription:
     ] + [
         DeclareLaunchArgument(f"{exe}_params", default_value=PathJoinSubstitution([config, f"{exe}.yaml"]),
                               description=f"parameter file of {exe}")
-        for exe in CONTROL_NODES + SIM_NODES
+        for exe in (*CONTROL_NODES, COMPOSED, *SIM_NODES)
     ]  # fmt: skip
     return LaunchDescription([
         *arguments,
-        node("target_node", remappings=vicon),
-        node("ds_node", {"model_path": LaunchConfiguration("model_path")}),
-        node("ik_node"),
+        node("target_node", remappings=vicon, condition=separate),
+        node("ds_node", {"model_path": LaunchConfiguration("model_path")}, condition=separate),
+        node("ik_node", condition=separate),
+        node("grasp_controller", {"ds.model_path": LaunchConfiguration("model_path")}, remappings=vicon,
+             condition=composed),
         node("fake_vicon", {"scenario": LaunchConfiguration("scenario")}, remappings=vicon, condition=sim),
         node("ur5e_sim", condition=sim),
     ])

@@ -20,13 +20,14 @@ CONFIG = Path(__file__).resolve().parent.parent / "config"
 
 
 def _specs() -> dict[str, tuple]:
-    from coupled_ds_ros.ros import ds_node, ik_params, target_params
+    from coupled_ds_ros.ros import ds_node, grasp_controller, ik_params, target_params
     from coupled_ds_ros.sim import fake_vicon, ur5e_sim
 
     return {
         "target_node": target_params.PARAMS,
         "ds_node": ds_node.PARAMS,
         "ik_node": ik_params.PARAM_SPECS,
+        "grasp_controller": grasp_controller.PARAMS,
         "fake_vicon": fake_vicon.PARAMS,
         "ur5e_sim": ur5e_sim.PARAM_SPECS,
     }

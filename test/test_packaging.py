@@ -100,7 +100,7 @@ def test_launch_file_names_existing_executables_and_parameter_files():
     tree = ast.parse(source)
     names = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
              and getattr(n.func, "id", "") == "node" and n.args}  # fmt: skip
-    assert names == {"target_node", "ds_node", "ik_node", "fake_vicon", "ur5e_sim"}
+    assert names == {"target_node", "ds_node", "ik_node", "grasp_controller", "fake_vicon", "ur5e_sim"}
     for name in names:
         assert (CHECKOUT / "config" / f"{name}.yaml").is_file()
 

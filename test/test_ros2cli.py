@@ -199,6 +199,34 @@ def test_ros2_launch_by_package_name_grasps_and_one_ctrl_c_ends_every_node_clean
     assert commands and commands[-1] == [0.0] * 6, f"last command {commands[-1:]}"
 
 
+def test_ros2_launch_composed_runs_grasp_controller_alone_to_a_grasp_and_stops_on_ctrl_c(ros_context, tmp_path):
+    """composed:=true: grasp_controller instead of the three nodes, with its generated parameter file."""
+    probe = Node("launch_probe", context=ros_context)
+    status: list[str] = []
+    probe.create_subscription(String, "/grasp_controller/status", lambda m: status.append(m.data), 10)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(probe)
+    proc, log = _launch(tmp_path, "composed", "sim:=true", "composed:=true")
+    try:
+        grasped = _spin_until(ex, lambda: "GRASPED" in status, {"ros2 launch": proc}, {"ros2 launch": log})
+        assert grasped, f"no GRASPED on /grasp_controller/status; last: {status[-1:]}; log: {log.read_text()[-3000:]}"
+        names = {n for n, _ in probe.get_node_names_and_namespaces()}
+        os.killpg(proc.pid, signal.SIGINT)
+        end = time.monotonic() + 60.0
+        while time.monotonic() < end and proc.poll() is None:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        _stop([proc])
+        ex.shutdown()
+        probe.destroy_node()
+    out = log.read_text()
+    assert proc.returncode == 0, out[-3000:]
+    assert not names & {"target_node", "ds_node", "ik_node"}, names
+    for exe in ("grasp_controller", "fake_vicon", "ur5e_sim"):
+        assert re.search(rf"\[INFO\] \[{exe}-\d+\]: process has finished cleanly", out), f"{exe}: {out[-3000:]}"
+    assert "process has died" not in out and "Traceback" not in out, out[-3000:]
+
+
 def _sims_use_absolute_names() -> bool:
     sources = [CHECKOUT / "coupled_ds_ros" / "sim" / f for f in ("fake_vicon.py", "ur5e_sim.py")]
     return any(re.search(r'"/(joint_states|vicon/bottle/bottle|forward_velocity_controller/commands)"', s.read_text())
