@@ -86,6 +86,25 @@ def _launch(tmp_path: Path, name: str, *args: str) -> tuple[subprocess.Popen, Pa
     return proc, log
 
 
+def _ctrl_c_once(proc: subprocess.Popen, ex: SingleThreadedExecutor) -> None:
+    """One Ctrl-C to `ros2 launch`; spin ``ex`` until it exits (60 s at most), then for the last messages."""
+    os.killpg(proc.pid, signal.SIGINT)
+    end = time.monotonic() + 60.0
+    while time.monotonic() < end and proc.poll() is None:
+        ex.spin_once(timeout_sec=0.05)
+    for _ in range(40):  # the last messages in flight
+        ex.spin_once(timeout_sec=0.02)
+
+
+def _assert_every_process_finished_cleanly(proc: subprocess.Popen, log: Path, executables: tuple[str, ...]) -> None:
+    """`ros2 launch` exited 0 and said "process has finished cleanly" of each executable, none died."""
+    out = log.read_text()
+    assert proc.returncode == 0, out[-3000:]
+    for exe in executables:
+        assert re.search(rf"\[INFO\] \[{exe}-\d+\]: process has finished cleanly", out), f"{exe}: {out[-3000:]}"
+    assert "process has died" not in out and "Traceback" not in out, out[-3000:]
+
+
 def _stop(procs: list[subprocess.Popen], twice: bool = True) -> None:
     """Ctrl-C (``twice``: plus an impatient second one, as ros2 launch gets); then wait, SIGKILL after 60 s.
 
@@ -181,21 +200,12 @@ def test_ros2_launch_by_package_name_grasps_and_one_ctrl_c_ends_every_node_clean
         for _ in range(40):
             ex.spin_once(timeout_sec=0.02)
         assert echoed[1] == "GRASPED", f"echo printed {echoed[1]} after the grasp"  # GRASPED holds
-        os.killpg(proc.pid, signal.SIGINT)  # one Ctrl-C (a second one inside on_shutdown: test_runtime.py)
-        end = time.monotonic() + 60.0
-        while time.monotonic() < end and proc.poll() is None:
-            ex.spin_once(timeout_sec=0.05)
-        for _ in range(40):  # the last messages in flight
-            ex.spin_once(timeout_sec=0.02)
+        _ctrl_c_once(proc, ex)  # (a second one inside on_shutdown: test_runtime.py)
     finally:
         _stop([proc])
         ex.shutdown()
         probe.destroy_node()
-    out = log.read_text()
-    assert proc.returncode == 0, out[-3000:]
-    for exe in LAUNCHED:
-        assert re.search(rf"\[INFO\] \[{exe}-\d+\]: process has finished cleanly", out), f"{exe}: {out[-3000:]}"
-    assert "process has died" not in out and "Traceback" not in out, out[-3000:]
+    _assert_every_process_finished_cleanly(proc, log, LAUNCHED)
     assert commands and commands[-1] == [0.0] * 6, f"last command {commands[-1:]}"
 
 
@@ -211,20 +221,13 @@ def test_ros2_launch_composed_runs_grasp_controller_alone_to_a_grasp_and_stops_o
         grasped = _spin_until(ex, lambda: "GRASPED" in status, {"ros2 launch": proc}, {"ros2 launch": log})
         assert grasped, f"no GRASPED on /grasp_controller/status; last: {status[-1:]}; log: {log.read_text()[-3000:]}"
         names = {n for n, _ in probe.get_node_names_and_namespaces()}
-        os.killpg(proc.pid, signal.SIGINT)
-        end = time.monotonic() + 60.0
-        while time.monotonic() < end and proc.poll() is None:
-            ex.spin_once(timeout_sec=0.05)
+        _ctrl_c_once(proc, ex)
     finally:
         _stop([proc])
         ex.shutdown()
         probe.destroy_node()
-    out = log.read_text()
-    assert proc.returncode == 0, out[-3000:]
     assert not names & {"target_node", "ds_node", "ik_node"}, names
-    for exe in ("grasp_controller", "fake_vicon", "ur5e_sim"):
-        assert re.search(rf"\[INFO\] \[{exe}-\d+\]: process has finished cleanly", out), f"{exe}: {out[-3000:]}"
-    assert "process has died" not in out and "Traceback" not in out, out[-3000:]
+    _assert_every_process_finished_cleanly(proc, log, ("grasp_controller", "fake_vicon", "ur5e_sim"))
 
 
 def _sims_use_absolute_names() -> bool:
