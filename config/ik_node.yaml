@@ -84,6 +84,8 @@
     workspace_reach_m: 1.0
     # outward TCP motion slows to zero over this distance to a face [m]
     workspace_margin_m: 0.05
+    # the TCP stays this far from the base's z axis: the base and shoulder column (UR5e foot ⌀ 149 mm) and the shoulder singularity above it; 0: off [m]
+    workspace_base_radius_m: 0.1
     # keep the elbow, forearm and wrist housings above the table top (workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (on in the physics trials; off by default: the kinematic simulator's grasp posture puts the wrist 1/forearm housing 4.6 cm below the plane z = 0, so on it held those scenarios 7.7 cm short of the grasp)
     link_clearance_enabled: false
     # lowest allowed height of a link housing's surface above the table top [m]

@@ -809,7 +809,8 @@ def catalogue() -> list[Case]:
         Case("unreachable_far", "Kinematics", unreachable_case(
             "unreachable_far", (1.4, 0.0, 0.1), "bottle 1.4 m away (reach 0.85 m): drives into the elbow singularity")),
         Case("unreachable_at_base", "Kinematics", unreachable_case(
-            "unreachable_at_base", (0.02, 0.0, 0.1), "bottle on the base axis (shoulder singularity)")),
+            "unreachable_at_base", (0.02, 0.0, 0.1), "bottle on the base axis (shoulder singularity), inside the "
+            "0.1 m column over the base that the workspace refuses (workspace_base_radius_m)")),
         Case("joint_limit_wrist_3_upper", "Kinematics", joint_limit_case(
             "joint_limit_wrist_3_upper", [0.0, -1.55, 1.64, -1.67, -1.57, 2 * math.pi - 0.05], 90.0,
             "wrist_3 starts 0.05 rad from +2π, bottle yawed +90°")),

@@ -358,6 +358,28 @@ def test_a_grasp_pose_outside_the_workspace_is_refused_with_the_face(kin):
     assert state is State.TARGET_OUT_OF_WORKSPACE and "table" in reason
 
 
+def test_a_grasp_pose_in_the_column_over_the_base_is_refused_with_the_face(kin):
+    arm = Arm(kin, resume_after_s=0.0)
+    arm.cycle(20)
+    arm.target = (np.array([0.02, 0.0, 0.1]), quat.IDENTITY)  # faults: unreachable_at_base
+    _, _, state, reason = arm.cycle()
+    assert state is State.TARGET_OUT_OF_WORKSPACE and "80 mm beyond the base_column face" in reason
+
+
+def test_tcp_motion_toward_the_base_axis_slows_over_the_margin_and_stops_inside_the_radius():
+    ws = Workspace(base_radius_m=0.1, margin_m=0.05)
+    v = np.array([-0.1, 0.05, 0.0])  # toward the axis (−x) and along it (+y)
+    limited, hit = ws.limit(np.array([0.12, 0.0, 0.3]), v)  # 2 cm outside the radius: keep 2/5 of −x
+    assert hit
+    np.testing.assert_allclose(limited, [-0.04, 0.05, 0.0], atol=1e-12)
+    inside, _ = ws.limit(np.array([0.05, 0.0, 0.3]), v)
+    np.testing.assert_allclose(inside, [0.0, 0.05, 0.0], atol=1e-12)
+    away, hit = ws.limit(np.array([0.05, 0.0, 0.3]), -v)  # leaving the column is never limited
+    np.testing.assert_allclose(away, -v)
+    assert not hit
+    assert Workspace(base_radius_m=0.0).outside(np.array([0.0, 0.0, 0.3])) is None
+
+
 def test_the_tcp_stops_at_the_table_plane(kin):
     p0, _ = kin.fk(Q0)
     ws = Workspace(table_z_m=p0[2] - 0.03, margin_m=0.02)

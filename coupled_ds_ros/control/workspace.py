@@ -1,4 +1,5 @@
-"""Where the TCP may go: a box, a reach sphere and a table plane in the robot base frame. No ROS imports.
+"""Where the TCP may go: a box, a reach sphere, a table plane and no closer to the base axis than a radius,
+in the robot base frame. No ROS imports.
 
 The guard acts on the TCP's **linear** velocity only (m/s, base frame): within ``margin_m`` of a face the
 component pointing out through that face is scaled by ``d / margin_m`` (``d`` the distance to the face),
@@ -8,7 +9,11 @@ outside the region is refused with the face it is beyond.
 
 Defaults: the UR5e reaches 0.85 m (UR5e data sheet) and the 2F-85 TCP sits 0.15 m beyond ``tool0``, so the
 TCP stays within 1.0 m of the shoulder (``d1 = 0.1625`` m above ``base_link``); the table top is the
-plane z = 0 of the base frame; the box keeps the TCP within ±0.9 m in x and y and below 1.2 m.
+plane z = 0 of the base frame; the box keeps the TCP within ±0.9 m in x and y and below 1.2 m; the TCP
+stays ``base_radius_m`` = 0.1 m from the base's z axis: the UR5e's base and shoulder housings fill a
+column of radius ≈ 0.075 m there (UR5e data sheet: ⌀ 149 mm foot), and the column above and below the base
+is where Universal Robots' manual says not to move the tool (shoulder singularity). A target inside it
+collides with the robot itself.
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ class Workspace:
     reach_m: float = 1.0
     shoulder_z_m: float = 0.1625
     margin_m: float = 0.05
+    #: the TCP stays this far from the base's z axis (m; 0 turns the face off)
+    base_radius_m: float = 0.1
     #: the links (elbow, forearm, wrists) stay this far above the table plane ``table_z_m``, their downward
     #: motion slowing to zero over ``link_margin_m`` above it (:mod:`coupled_ds_ros.control.link_clearance`);
     #: off unless ``link_clearance_enabled`` (and ``enabled``), as ik_node's parameter of that name. m.
@@ -45,6 +52,8 @@ class Workspace:
             raise ValueError(f"empty workspace box: {self}")
         if not (self.reach_m > 0.0 and self.margin_m > 0.0 and self.link_margin_m > 0.0):
             raise ValueError("reach_m, margin_m and link_margin_m must be > 0")
+        if not 0.0 <= self.base_radius_m < self.reach_m:
+            raise ValueError(f"base_radius_m must be in [0, reach_m), got {self.base_radius_m} m")
 
     def _faces(self, p: np.ndarray) -> list[tuple[str, float, np.ndarray]]:
         """(name, signed distance inside (m), outward unit normal) for every face at the point p."""
@@ -61,6 +70,10 @@ class Workspace:
         ]
         if r > 1e-9:
             faces.append(("reach", self.reach_m - r, r_vec / r))
+        r_xy = math.hypot(x, y)
+        if self.base_radius_m > 0.0:  # on the axis itself any horizontal direction leads out: normal (-1, 0, 0)
+            inward = np.array([-x / r_xy, -y / r_xy, 0.0]) if r_xy > 1e-9 else np.array([-1.0, 0.0, 0.0])
+            faces.append(("base_column", r_xy - self.base_radius_m, inward))
         return faces
 
     def outside(self, p: np.ndarray) -> str | None:

@@ -91,6 +91,8 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
       0.05, 5.0),
     P("workspace_margin_m", 0.05, "outward TCP motion slows to zero over this distance to a face", "m",
       0.001, 0.5),
+    P("workspace_base_radius_m", 0.1, "the TCP stays this far from the base's z axis: the base and shoulder "
+      "column (UR5e foot ⌀ 149 mm) and the shoulder singularity above it; 0: off", "m", 0.0, 0.5),
     P("link_clearance_enabled", False, "keep the elbow, forearm and wrist housings above the table top "
       "(workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (on in the "
       "physics trials; off by default: the kinematic simulator's grasp posture puts the wrist 1/forearm housing "
@@ -124,6 +126,7 @@ def workspace_from(values: dict[str, Any]) -> Workspace:
     return Workspace(
         enabled=values["workspace_enabled"], x_min_m=lo[0], x_max_m=hi[0], y_min_m=lo[1], y_max_m=hi[1],
         table_z_m=lo[2], z_max_m=hi[2], reach_m=values["workspace_reach_m"], margin_m=values["workspace_margin_m"],
+        base_radius_m=values["workspace_base_radius_m"],
         link_clearance_enabled=values["link_clearance_enabled"], link_clearance_m=values["link_clearance_m"],
         link_margin_m=values["link_clearance_margin_m"],
     )
