@@ -173,14 +173,20 @@ def kill_ds_node_case(ctx: Any, ds: CoupledDS) -> Outcome:
             foreign = loop.recorder.foreign_publishers()
             if foreign:
                 out.failures.append(f"invalid run: several publishers on {foreign} (another run on ROS_DOMAIN_ID?)")
+            t_kill_epoch = time.time()
             t_kill = loop.signal("ds_node", signal.SIGKILL)
             loop.spin_until(lambda: loop.recorder.time_to_zero_s(t_kill) is not None, 2.0)
             loop.spin_for(1.0)
-            t_zero = loop.recorder.time_to_zero_s(t_kill)
+            # Judged on the arm's stamps (when ur5e_sim applied a zero command); the receipt time of the
+            # first zero command in this process is kept as a measurement (a busy observer delays it).
+            t_zero = loop.recorder.arm_stopped_after_s(t_kill_epoch)
+            t_zero_received = loop.recorder.time_to_zero_s(t_kill)
+            out.measured["zero_command_received_after_s"] = t_zero_received
             out.time_to_zero_s, out.zero_bound_s = t_zero, bound_s
             if t_zero is None or t_zero > bound_s:
-                out.failures.append(f"zero command {t_zero} s after the kill (bound {bound_s:.3f} s)")
-            elif not loop.recorder.stayed_zero(t_kill + t_zero, time.monotonic()):
+                out.failures.append(f"the arm stopped {t_zero} s after the kill by its stamps (bound {bound_s:.3f} s; "
+                                    f"zero command received after {t_zero_received} s)")
+            elif t_zero_received is None or not loop.recorder.stayed_zero(t_kill + t_zero_received, time.monotonic()):
                 out.failures.append("the command did not stay zero with ds_node dead")
             status = loop.recorder.ik_status[-1][1] if loop.recorder.ik_status else "?"
             out.measured["ik_status_with_ds_dead"] = status

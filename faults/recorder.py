@@ -6,6 +6,7 @@ checks below measure what a robot would have received, not what a node meant to 
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import time
@@ -66,6 +67,7 @@ class Recorder(Node):
         self.targets_received = 0
         self.non_finite_targets = 0
         self.joint_states: list[tuple[float, list[str], np.ndarray]] = []
+        self.js_stamps: list[float] = []  # header stamp (s, the arm simulator's clock) of each joint state
         self.ik_status: list[tuple[float, str]] = []
         self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, command_qos(100))
         self.create_subscription(TwistStamped, TWIST_TOPIC, self._on_twist, sensor_qos(100))
@@ -91,6 +93,7 @@ class Recorder(Node):
 
     def _on_joint_state(self, msg: JointState) -> None:
         self.joint_states.append((time.monotonic(), list(msg.name), np.asarray(msg.position, dtype=float)))
+        self.js_stamps.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
 
     def _on_status(self, msg: String) -> None:
         if not self.ik_status or self.ik_status[-1][1] != msg.data:
@@ -116,6 +119,19 @@ class Recorder(Node):
         for t, v in zip(self.commands.t_s, self.commands.values, strict=True):
             if t >= t_fault_s and float(np.max(np.abs(v))) <= ZERO_RAD_S:
                 return t - t_fault_s
+        return None
+
+    def arm_stopped_after_s(self, t_fault_epoch_s: float) -> float | None:
+        """Time from ``t_fault_epoch_s`` (system clock, s) to the first joint state, by the arm's own stamps,
+        whose positions equal the previous one's (the arm applied a zero command): None if it never did.
+
+        Stamps, not receipt times: a busy observer that takes messages late does not stretch it.
+        """
+        rows = sorted(((st, pos) for st, (_, _, pos) in zip(self.js_stamps, self.joint_states, strict=True)
+                       if len(pos) >= 6), key=lambda row: row[0])
+        for (_, q0), (st1, q1) in itertools.pairwise(rows):
+            if st1 > t_fault_epoch_s and np.array_equal(q0, q1):
+                return st1 - t_fault_epoch_s
         return None
 
     def stayed_zero(self, t0_s: float, t1_s: float) -> bool:

@@ -83,15 +83,10 @@ class GraphRecorder(Recorder):
         self.targets: list[tuple[float, np.ndarray]] = []
         self.gripper: list[tuple[float, float]] = []
         self.status: dict[str, list[tuple[float, str]]] = {"target_node": [], "ds_node": [], "ik_node": []}
-        self.js_stamps: list[float] = []  # header stamp (s, the arm simulator's clock) of each joint state
         self.create_subscription(PoseStamped, "/coupled_ds/target", self._on_target_pose, sensor_qos(100))
         self.create_subscription(Float64MultiArray, "/gripper_controller/commands", self._on_gripper, command_qos(100))
         for node in self.status:
             self.create_subscription(String, f"/{node}/status", lambda m, n=node: self._on_node_status(n, m), 100)
-
-    def _on_joint_state(self, msg: JointState) -> None:
-        super()._on_joint_state(msg)
-        self.js_stamps.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
 
     def _on_target_pose(self, msg: PoseStamped) -> None:
         p = msg.pose.position
