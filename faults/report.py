@@ -30,7 +30,9 @@ Checks applied to every in-process case, on top of the case's own: no non-finite
 target on the wire; no commanded joint speed above the IK limit (1.5 rad/s); no oscillation (a joint
 velocity that flips sign, beyond ±{swing} rad/s, more than {flips:g} times within any 1 s window); no
 joint driven into a position bound. "Time to zero" is from the fault to the first all-zero command
-received, and is only given where stopping is the safe reaction; "bound" is what it must be within
+received (`kill_ds_node`: to the first joint state, by the arm's own stamp, whose positions did not
+change: the arm applied a zero command), and is only given where stopping is the safe reaction; "bound" is
+what it must be within
 (the node timeout involved + 2 cycles + the stop ramp, 1.5 rad/s at 10 rad/s² = 0.15 s, + 50 ms of
 DDS/executor slack; the untrusted-graph joint-state cases count from the first intruder message that
 arrived, by its stamp, and allow the configured `max_stop_time_s` for the ramp).
