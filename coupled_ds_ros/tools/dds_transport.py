@@ -15,6 +15,7 @@ environment before ``rclpy.init`` (a fresh process), then :func:`check_udp_loopb
 
 from __future__ import annotations
 
+import ipaddress
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -74,8 +75,6 @@ def _address(hex_addr: str) -> str:
     if len(raw) == 4:  # /proc/net/udp: the IPv4 address in host (little-endian) order
         return ".".join(str(b) for b in raw[::-1])
     words = [raw[i:i + 4][::-1] for i in range(0, 16, 4)]  # /proc/net/udp6: four host-order 32-bit words
-    import ipaddress
-
     return str(ipaddress.IPv6Address(b"".join(words)))
 
 
