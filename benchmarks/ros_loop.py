@@ -159,19 +159,6 @@ def _make_echo() -> Any:
     return node
 
 
-def _use_reference_tick() -> None:
-    """GraspController ticks as before issue 14's savings (benchmarks/tick_cost.py: reference_tick)."""
-    if str(REPO) not in sys.path:
-        sys.path.insert(0, str(REPO))
-    from benchmarks.tick_cost import reference_tick
-    from coupled_ds_ros.ros.grasp_controller import GraspController
-
-    def _tick(self: Any) -> None:
-        reference_tick(self)
-
-    GraspController._tick = _tick  # type: ignore[method-assign]
-
-
 def child_main(argv: list[str]) -> int:
     """One node in this process, spun like an executable with the realtime helpers wired in."""
     parser = argparse.ArgumentParser(prog="ros_loop.py --child")
@@ -186,9 +173,6 @@ def child_main(argv: list[str]) -> int:
                         help="grasp_controller: CPU time (thread_time) per tick section, printed at the end")
     parser.add_argument("--rt-main-only", action="store_true",
                         help="SCHED_FIFO / CPU pinning for the main thread only (and threads it creates later)")
-    parser.add_argument("--reference-tick", action="store_true",
-                        help="grasp_controller: the tick before issue 14's savings (numpy DLS and DS frame maths, "
-                             "rclpy clock reads, monitoring every tick)")
     ros_args = argv[argv.index("--") + 1:] if "--" in argv else []
     args = parser.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
 
@@ -203,16 +187,12 @@ def child_main(argv: list[str]) -> int:
         nonlocal stop
         stop = True
 
-    if args.reference_tick and args.child == "grasp_controller":
-        _use_reference_tick()
     log = TickLog(200_000)
     gc_log = realtime.GcPauses().install()
     rclpy.init(args=["prog", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     node = _node_factory(args.child, log)()
-    if args.reference_tick and args.child == "grasp_controller":
-        node.ik.controller.compiled = node.ds.compiled = False
     sections = None
     if args.sections and args.child == "grasp_controller":
         sections = _Sections(clock=time.thread_time)
@@ -382,13 +362,10 @@ class Setting:
     rt_priority: int | None = None
     cpus: str = ""  # control processes; the busy loop then goes to the other CPU
     spin_timeout_s: float | None = None  # None: realtime.spin_timeout_s
-    reference_tick: bool = False  # grasp_controller: the tick before issue 14's savings (tick_cost.reference_tick)
     rt_main_only: bool = False  # SCHED_FIFO / pinning for the main thread only (not the DDS and timer threads)
 
     def describe(self) -> str:
         extra = []
-        if self.reference_tick:
-            extra.append("reference tick")
         if self.rt_main_only:
             extra.append("main thread only")
         if self.executor != "events":
@@ -503,8 +480,6 @@ def _child_cmd(kind: str, s: Setting, stats: Path | None, ros_args: list[str], c
         cmd += ["--spin-timeout", str(s.spin_timeout_s)]
     if _CHILD_SECTIONS and kind == "grasp_controller":
         cmd += ["--sections"]
-    if s.reference_tick and kind == "grasp_controller":
-        cmd += ["--reference-tick"]
     if control and s.rt_main_only:
         cmd += ["--rt-main-only"]
     return [*cmd, "--", "--ros-args", *ros_args]
@@ -701,7 +676,7 @@ def _composed_sections(gcn: Any) -> tuple[tuple[Any, str, str], ...]:
         (gcn.ds, "on_ee_pose", "ds.on_ee_pose"), (gcn.ds, "on_measured_ee_pose", "ds.on_measured_ee_pose"),
         (gcn.ds, "step", "ds.step (DS twist)"),
         (gcn.ik, "on_twist", "ik.on_twist"), (gcn.ik, "step", "ik.step (supervisor + DLS)"),
-        (gcn._cmd_pub, "publish", "publish command"),
+        (gcn.command, "publish", "publish command"),
         (getattr(gcn, "_status_pub", None), "publish", "publish status"),
         (getattr(gcn, "status", None), "tick", "status (StatusReporter.tick)"),
         (gcn, "_publish_monitoring", "publish twist + TCP pose"), (gcn, "_now_s", "clock reads"),
@@ -761,7 +736,7 @@ def profile_ticks(model: Path, n: int) -> dict[str, Any]:
             "grasp_controller": (gcn, _composed_sections(gcn)),
             "ik_node": (ik, (
                 (ik.supervisor, "step", "supervisor.step (FK + Jacobian + DLS)"),
-                (ik, "_publish_command", "publish command"), (ik, "_publish_ee_pose", "publish TCP pose"),
+                (ik.command, "publish", "publish command"), (ik, "_publish_ee_pose", "publish TCP pose"),
                 (getattr(ik, "_status_pub", None), "publish", "publish status"),
                 (getattr(ik, "status", None), "tick", "status (StatusReporter.tick)"),
                 (ik, "_now_s", "clock reads"))),
@@ -856,8 +831,6 @@ def settings(quick: bool) -> list[Setting]:
         Setting("composed-1000-idle-events-2ms", "composed", 1000.0, False, spin_timeout_s=0.002),
         Setting("composed-1000-idle-nogc", "composed", 1000.0, False, gc="default"),
         Setting("composed-1000-idle-fifo", "composed", 1000.0, False, rt_priority=50),
-        Setting("composed-1000-idle-fifo-reference", "composed", 1000.0, False, rt_priority=50,
-                reference_tick=True),
         Setting("composed-1000-idle-fifo-main", "composed", 1000.0, False, rt_priority=50, rt_main_only=True),
         Setting("separate-500-idle-fifo", "separate", 500.0, False, rt_priority=50),
         Setting("composed-1000-busy-fifo", "composed", 1000.0, True, rt_priority=50),

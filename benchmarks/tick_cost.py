@@ -1,24 +1,25 @@
-"""The composed controller's tick, in-process, without DDS or an executor: what one tick costs (issue 14).
+"""The composed loop's tick, in-process, without DDS or an executor: what one tick costs.
 
-    python benchmarks/tick_cost.py [--ticks N] [--rounds R] [--rate-hz HZ] [--profile]
+    python benchmarks/tick_cost.py [--ticks N] [--rounds R] [--rate-hz HZ] [--profile | --sections | --gap]
 
 One :class:`~coupled_ds_ros.ros.grasp_controller.GraspController` per variant, built as the executable builds
 it (parameters, publishers, a fitted DS given in-process), fed a synthetic 1 kHz sequence straight into its
 callbacks (joint states at 500 Hz of an arm that follows its command, Vicon at 200 Hz of a bottle circling
 5 cm around the start TCP at 5 cm/s, so the arm keeps TRACKING and every part of the tick runs), then
-ticked. Each tick is timed with ``perf_counter_ns`` (wall) and ``thread_time_ns`` (this thread's CPU: what
-the tick costs, whatever else the machine runs). Variants run interleaved (A B A B …, ``--rounds`` blocks
-of ``--ticks`` ticks each), so a change of machine load hits them alike; the report gives each variant's
-median per round and their ratio to the first variant, median over the rounds.
+ticked. Every variant runs the shipped loop object
+(:class:`~coupled_ds_ros.control.grasp_loop.GraspLoop`); nothing here wires the loop itself. Each tick is
+timed with ``perf_counter_ns`` (wall) and ``thread_time_ns`` (this thread's CPU: what the tick costs,
+whatever else the machine runs). Variants run interleaved (A B A B …, ``--rounds`` blocks of ``--ticks``
+ticks each), so a change of machine load hits them alike; the report gives each variant's median per round
+and their ratio to the first variant, median over the rounds.
 
-Variants: ``reference`` is :func:`reference_tick` (the tick as it was before issue 14's optimisation,
-kept here so that the comparison is in one process, and so that the equivalence test can replay it) with
-the numpy DLS and DS frame maths; ``optimised tick, numpy DLS`` is ``GraspController._tick`` with those;
-``optimised`` is ``GraspController._tick`` with the compiled DLS (core/dls_kernel.py) and DS frame maths
-(core/ds_step_kernel.py). ``--paced``: one
-tick per period, sleeping between (as the timer runs it: the caches are colder than back to back).
-``--profile``: cProfile of the optimised tick; ``--sections``: CPU per section of the reference tick;
-``--gap``: the reference tick back to back vs paced.
+Variants: ``node tick`` is ``GraspController._tick`` (the loop, the command and monitoring publications,
+the status) with the compiled DLS (core/dls_kernel.py) and DS frame maths (core/ds_step_kernel.py);
+``node tick, numpy kernels`` the same with the numpy DLS and DS frame maths; ``loop tick`` is
+:meth:`GraspLoop.tick` alone (the decisions, without publishing). ``--paced``: one tick per period,
+sleeping between (as the timer runs it: the caches are colder than back to back). ``--profile``: cProfile
+of the node tick; ``--sections``: CPU per section of the node tick; ``--gap``: the node tick back to back
+vs paced.
 """
 
 from __future__ import annotations
@@ -28,7 +29,6 @@ import math
 import statistics
 import sys
 import time
-import types
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,77 +40,6 @@ JOINTS_EVERY = 2  # 500 Hz
 TICK_S = 0.001  # the feed's tick (1 kHz)
 TICK_NS = 1_000_000
 START_NS = 1_800_000_000_000_000_000
-
-
-def reference_tick(node: Any, clock_s: Callable[[], float] | None = None) -> None:
-    """``GraspController._tick`` before issue 14's per-tick savings (c312caa, plus the target prediction
-    since): three rclpy clock reads, the FK pose validated again as if it were a message, the monitoring
-    topics every tick. The same decisions as the optimised tick (test_grasp_controller_tick.py).
-    ``clock_s``: the clock (s) the decisions use instead of the node's rclpy clock (a fake clock)."""
-    from coupled_ds_ros.ros.conversions import fill_pose, fill_twist
-    from coupled_ds_ros.ros.grasp_controller import _MOVING
-
-    if node._shut_down:
-        return
-    wall = time.perf_counter()
-    node.stats.start(wall)
-    rclpy_now_s = node.get_clock().now().nanoseconds * 1e-9  # its clock read (the cost, whichever clock rules)
-    now_s = rclpy_now_s if clock_s is None else clock_s()
-    target_step = node.target.step(now_s)
-    if target_step.went_stale:
-        node.ds.on_target_twist(now_s, node._base, np.zeros(3), np.zeros(3))
-    elif (pred := getattr(target_step, "prediction", None)) is not None:
-        node.ds.on_target(now_s, node._base, pred.p_grasp_base, pred.q_grasp_base)
-        node.ds.on_target_twist(now_s, node._base, pred.v_grasp_base, pred.omega_grasp_base)
-        node.ik.on_target(now_s, node._base, pred.p_grasp_base, pred.q_grasp_base)
-        node.ik.on_target_twist(now_s, pred.v_grasp_base, pred.omega_grasp_base)
-    pose = node.ik.measure()
-    if pose is not None:
-        node.ds.on_ee_pose(now_s, node._base, *pose)
-    ds_out = node.ds.step(now_s)
-    node.ik.on_twist(now_s, node._base, now_s, ds_out.twist_base[:3], ds_out.twist_base[3:])
-    out = node.ik.step(now_s)
-    if np.isfinite(out.command).all():
-        node.last_command = out.command
-        node._cmd_msg.data = out.command.tolist()
-        node._cmd_pub.publish(node._cmd_msg)
-    state, reason = out.state, out.reason
-    if state in _MOVING and ds_out.state not in _MOVING:
-        state, reason = ds_out.state, ds_out.reason
-    node._ever_moved = node._ever_moved or out.state in _MOVING
-    node._state = state
-    node.status.set(state.value, reason)
-    node.status.tick()
-    stamp = node.get_clock().now().to_msg()  # the monitoring topics, every tick
-    node._twist_msg.header.stamp = stamp
-    twist = ds_out.twist_base
-    fill_twist(node._twist_msg.twist, twist[:3], twist[3:])
-    node._pub_twist.publish(node._twist_msg)
-    if pose is not None:
-        node._ee_msg.header.stamp = stamp
-        fill_pose(node._ee_msg.pose, *pose)
-        node._pub_ee.publish(node._ee_msg)
-    node.stats.done(time.perf_counter() - wall)
-
-
-def reference_on_vicon(node: Any, header: Any, p_wo_m: np.ndarray, q_wo: np.ndarray) -> None:
-    """``GraspController._on_vicon`` before issue 14: the DS checks the tracker's grasp pose and twist again
-    as if they were messages, two new messages published here. Set it on a node instance
-    (``node._on_vicon = types.MethodType(reference_on_vicon, node)``)."""
-    from coupled_ds_ros.ros.conversions import make_pose_stamped, make_twist_stamped, stamp_to_s
-
-    now_s = node._now_s()
-    result = node.target.on_pose(now_s, header.frame_id, stamp_to_s(header.stamp), p_wo_m, q_wo)
-    if not result.accepted:
-        return
-    p, q, v, w = result.p_grasp_base, result.q_grasp_base, result.v_grasp_base, result.omega_grasp_base
-    node.ds.on_target(now_s, node._base, p, q)
-    node.ds.on_target_twist(now_s, node._base, v, w)
-    node.ik.on_target(now_s, node._base, p, q)
-    node.ik.on_target_twist(now_s, v, w)
-    stamp = node.get_clock().now().to_msg()
-    node._pub_target.publish(make_pose_stamped(node._base, stamp, p, q))
-    node._pub_target_twist.publish(make_twist_stamped(node._base, stamp, v, w))
 
 
 @dataclass
@@ -277,8 +206,8 @@ def compare(variants: list[Variant], feed: Feed, ticks: int, rounds: int, warm: 
     return out
 
 
-def _sections(node: Any, feed: Feed, ticks: int, period_s: float, optimised: bool = False) -> int:
-    """CPU µs per tick of each section of the reference (or the node's own, ``optimised``) tick."""
+def _sections(node: Any, feed: Feed, ticks: int, period_s: float) -> int:
+    """CPU µs per tick of each section of the node's tick."""
     clock = time.thread_time
     totals: dict[str, float] = {}
     depth = [0]
@@ -304,7 +233,7 @@ def _sections(node: Any, feed: Feed, ticks: int, period_s: float, optimised: boo
                              (node.ds, "on_ee_pose", "ds.on_ee_pose"),
                              (node.ds, "on_measured_ee_pose", "ds.on_measured_ee_pose"), (node.ds, "step", "ds.step"),
                              (node.ik, "on_twist", "ik.on_twist"), (node.ik, "step", "ik.step"),
-                             (node._cmd_pub, "publish", "publish command"), (node.status, "tick", "status.tick"),
+                             (node.command, "publish", "publish command"), (node.status, "tick", "status.tick"),
                              (node, "_publish_monitoring", "publish twist + TCP"), (node, "_now_s", "clock reads"),
                              (node.stats, "start", "loop stats")):  # fmt: skip
         wrap(obj, attr, label)
@@ -317,8 +246,7 @@ def _sections(node: Any, feed: Feed, ticks: int, period_s: float, optimised: boo
                              (getattr(ik, "clearance", None), "limit", "ik: link clearance")):  # fmt: skip
         if obj is not None:
             wrap(obj, attr, label)
-    v = Variant("optimised", node, node._tick) if optimised else Variant("reference", node,
-                                                                          lambda: reference_tick(node, node._now_s))
+    v = Variant("node tick", node, node._tick)
     run_block(v, feed, 400, period_s)
     for k in totals:
         totals[k] = 0.0
@@ -332,7 +260,7 @@ def _sections(node: Any, feed: Feed, ticks: int, period_s: float, optimised: boo
 
 def _gap(node: Any, feed: Feed, ticks: int, rounds: int, period_s: float) -> int:
     """The same tick back to back and paced (one per period, sleeping between), blocks interleaved."""
-    v = Variant("reference", node, lambda: reference_tick(node, node._now_s))
+    v = Variant("node tick", node, node._tick)
     run_block(v, feed, 400)
     cpu: dict[str, list[float]] = {"back to back": [], "paced": []}
     for r in range(rounds):
@@ -350,14 +278,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ticks", type=int, default=1000, help="ticks per block")
     parser.add_argument("--rounds", type=int, default=10)
     parser.add_argument("--rate-hz", type=float, default=1000.0)
-    parser.add_argument("--decimation", type=int, default=10, help="monitor_decimation of the optimised node")
-    parser.add_argument("--profile", action="store_true", help="cProfile of the optimised tick instead")
+    parser.add_argument("--decimation", type=int, default=10, help="monitor_decimation of the nodes")
+    parser.add_argument("--profile", action="store_true", help="cProfile of the node tick instead")
     parser.add_argument("--paced", action="store_true",
                         help="one tick per period (sleep between) instead of back to back")
     parser.add_argument("--sections", action="store_true",
-                        help="CPU time per section of the reference tick (paced with --paced)")
+                        help="CPU time per section of the node tick (paced with --paced)")
     parser.add_argument("--gap", action="store_true",
-                        help="the reference tick back to back and paced, in one run (cold-cache cost)")
+                        help="the node tick back to back and paced, in one run (cold-cache cost)")
     args = parser.parse_args(argv)
 
     import rclpy
@@ -366,13 +294,14 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(context=ctx)
     try:
         ds, feed = fitted_ds(), make_feed()
-        ref = build(ctx, ds, args.rate_hz)
-        opt = build(ctx, ds, args.rate_hz, {"monitor_decimation": args.decimation})
+        extra = {"monitor_decimation": args.decimation}
+        node = build(ctx, ds, args.rate_hz, extra)
+        period_s = 1.0 / args.rate_hz if args.paced else 0.0
         if args.profile:
             import cProfile
             import pstats
 
-            v = Variant("optimised", opt, opt._tick)
+            v = Variant("node tick", node, node._tick)
             run_block(v, feed, 400)
             prof = cProfile.Profile()
             prof.enable()
@@ -380,22 +309,20 @@ def main(argv: list[str] | None = None) -> int:
             prof.disable()
             pstats.Stats(prof).sort_stats("tottime").print_stats(25)
             return 0
-        period_s = 1.0 / args.rate_hz if args.paced else 0.0
         if args.gap:
-            return _gap(ref, feed, args.ticks, args.rounds, 1.0 / args.rate_hz)
+            return _gap(node, feed, args.ticks, args.rounds, 1.0 / args.rate_hz)
         if args.sections:
-            ref.ik.controller.compiled = ref.ds.compiled = False
-            _sections(ref, feed, args.ticks * args.rounds, period_s)
-            return _sections(opt, feed, args.ticks * args.rounds, period_s, optimised=True)
-        ref.ik.controller.compiled = ref.ds.compiled = False  # the numpy DLS and DS frame maths, as before
-        mid = build(ctx, ds, args.rate_hz, {"monitor_decimation": args.decimation})
-        mid.ik.controller.compiled = mid.ds.compiled = False
-        ref._on_vicon = types.MethodType(reference_on_vicon, ref)  # not timed; the same decisions
-        variants = [Variant("reference", ref, lambda: reference_tick(ref, ref._now_s)),
-                    Variant("optimised tick, numpy DLS + DS", mid, mid._tick), Variant("optimised", opt, opt._tick)]
+            return _sections(node, feed, args.ticks * args.rounds, period_s)
+        numpy_node = build(ctx, ds, args.rate_hz, extra)
+        numpy_node.ik.controller.compiled = numpy_node.ds.compiled = False
+        loop_node = build(ctx, ds, args.rate_hz, extra)
+        loop_clock = loop_node._fake_now_ns
+        variants = [Variant("node tick", node, node._tick),
+                    Variant("node tick, numpy kernels", numpy_node, numpy_node._tick),
+                    Variant("loop tick", loop_node, lambda: loop_node.loop.tick(loop_clock[0] * 1e-9))]
         res = compare(variants, feed, args.ticks, args.rounds, period_s=period_s)
         print(f"{args.rounds} rounds × {args.ticks} ticks per variant, interleaved, {args.rate_hz:g} Hz inputs; "
-              f"optimised with monitor_decimation {args.decimation}")
+              f"monitor_decimation {args.decimation}")
         print("| variant | state | wall p50 µs | CPU p50 µs | wall p99 µs | wall ratio | CPU ratio "
               "| input callbacks CPU µs per tick |")
         print("|---|---|---|---|---|---|---|---|")
@@ -403,9 +330,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {name} | {r['state']} | {r['wall_p50_us']:.1f} | {r['cpu_p50_us']:.1f} | {r['wall_p99_us']:.0f} "
                   f"| {r['wall_ratio']:.3f} | {r['cpu_ratio']:.3f} | {r['inputs_cpu_us']:.1f} |")
         print("Input callbacks: the Vicon (every 5th tick) and joint-state (every 2nd) callbacks with the feed's "
-              "message fill, mean per tick (the reference variant replays the old Vicon callback).")
-        for node in (ref, mid, opt):
-            node.destroy_node()
+              "message fill, mean per tick.")
+        for n in (node, numpy_node, loop_node):
+            n.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
     return 0

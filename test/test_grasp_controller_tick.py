@@ -1,18 +1,15 @@
-"""The composed controller's optimised tick (issue 14) decides what the reference tick decided.
+"""grasp_controller's tick with the compiled kernels decides what it decides with the numpy kernels.
 
-``benchmarks/tick_cost.py`` keeps the tick as it was (``reference_tick``: rclpy clock reads, the FK pose
-validated as a message, monitoring every tick; ``reference_on_vicon``: the tracker's grasp pose checked
-again by the DS) beside the node's own ``_tick`` and ``_on_vicon`` (one clock read, the FK pose and the
-tracker's output stored as computed, monitoring decimated, the compiled DS frame maths and DLS). Both nodes get the same
-synthetic inputs on one fake clock: tracking a bottle circling at 5 cm/s (stand-off and feedforward on), a
-Vicon dropout long enough for the target to go stale, the bottle back. Every tick's command must agree to
-1e-12 rad/s and the states must be the same.
+Two nodes built as ``benchmarks/tick_cost.py`` builds them (the shipped loop object, the benchmark's
+settings) get the same synthetic inputs on one fake clock: tracking a bottle circling at 5 cm/s (stand-off
+and feedforward on), a Vicon dropout long enough for the target to go stale, the bottle back. One runs the
+numpy DLS (SVD) and DS frame maths, the other the compiled ones (core/dls_kernel.py, core/ds_step_kernel.py).
+Every tick's command must agree to 1e-12 rad/s and the states must be the same.
 """
 
 from __future__ import annotations
 
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -27,14 +24,12 @@ from coupled_ds_ros.core import dls_kernel  # noqa: E402
 DROPOUT = range(700, 1400)  # ticks (1 ms) without Vicon: longer than target.timeout_s and ds.target_timeout_s
 
 
-def test_the_optimised_tick_gives_the_reference_commands(ros_context, default_ds):
+def test_the_compiled_tick_gives_the_numpy_ticks_commands(ros_context, default_ds):
     now_ns = [1_800_000_000_000_000_000]
     ref = tc.build(ros_context, default_ds, 1000.0)
-    opt = tc.build(ros_context, default_ds, 1000.0, {"monitor_decimation": 10})
+    opt = tc.build(ros_context, default_ds, 1000.0)
     try:
-        ref.ik.controller.compiled = False  # the numpy DLS (SVD) as before
-        ref.ds.compiled = False  # the numpy frame maths around the DS kernel as before
-        ref._on_vicon = types.MethodType(tc.reference_on_vicon, ref)  # the DS checks the target again
+        ref.ik.controller.compiled = ref.ds.compiled = False  # the numpy DLS (SVD) and DS frame maths
         assert opt.ik.controller.compiled == dls_kernel.HAVE_KERNEL == opt.ds.compiled
         for node in (ref, opt):
             node._clock_ns = lambda: now_ns[0]
@@ -45,8 +40,7 @@ def test_the_optimised_tick_gives_the_reference_commands(ros_context, default_ds
             now_ns[0] += 1_000_000
             for node in (ref, opt):
                 feed.apply(node, i, now_ns[0], vicon=i not in DROPOUT)
-            tc.reference_tick(ref, lambda: now_ns[0] * 1e-9)
-            opt._tick()
+                node._tick()
             assert opt.state == ref.state, f"tick {i}: {opt.state} vs {ref.state}"
             assert opt.ik.reason == ref.ik.reason
             worst = max(worst, float(np.max(np.abs(opt.last_command - ref.last_command))))

@@ -1,19 +1,19 @@
 """``grasp_controller``: target, DS and IK in one process, on one control timer (what to run on a robot).
 
 The three separate nodes pass the TCP pose ik_node → ds_node → ik_node over DDS between two unsynchronised
-timers and compute forward kinematics twice; here one tick does, with the same control objects:
-
-    latest Vicon sample ──TargetMonitor (on receipt)──> grasp pose ─┐
-    latest joint states ──IkSupervisor.measure (FK + J, once)──> TCP ─┴─> DsController.step ─> twist
-    ──> IkSupervisor.step ──> forward_velocity_controller/commands (or forward_position_controller/commands)
+timers and compute forward kinematics twice; here one tick of
+:class:`~coupled_ds_ros.control.grasp_loop.GraspLoop` (TargetMonitor → DsController → IkSupervisor, see its
+docstring) does it all. This node only stores messages, hands them to the loop with its clock, and publishes
+what the loop returns; it wires nothing of its own.
 
 Parameters are the three nodes' own, under ``target.``, ``ds.`` and ``ik.`` (``ros2 param set
 /grasp_controller ds.max_linear_speed_m_s 0.2``), plus ``rate_hz`` (the one control rate), ``base_frame`` and
-the source check. Topics are the same relative names as the separate nodes'; ``coupled_ds/target``,
-``coupled_ds/target_twist``, ``coupled_ds/twist`` and ``coupled_ds/ee_pose`` are published for monitoring
-only (every ``monitor_decimation`` ticks: twist and TCP pose on one tick, the latest Vicon sample's grasp
-pose and twist, if a new one arrived, half a cycle later, so that no tick publishes all four and the Vicon
-callback publishes nothing), ``~/status`` carries the loop's state.
+the source check; a change is applied with the nodes' own rules (``target_params.reconfigure_monitor``,
+``ik_params.reconfigure_supervisor``). Topics are the same relative names as the separate nodes';
+``coupled_ds/target``, ``coupled_ds/target_twist``, ``coupled_ds/twist`` and ``coupled_ds/ee_pose`` are
+published for monitoring only (every ``monitor_decimation`` ticks: twist and TCP pose on one tick, the
+latest Vicon sample's grasp pose and twist, if a new one arrived, half a cycle later, so that no tick
+publishes all four and the Vicon callback publishes nothing), ``~/status`` carries the loop's state.
 """
 
 from __future__ import annotations
@@ -33,14 +33,14 @@ from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
-from coupled_ds_ros.control.ik_supervisor import IkSupervisor
+from coupled_ds_ros.control.grasp_loop import GraspLoop
 from coupled_ds_ros.control.loop_stats import LoopStats
 from coupled_ds_ros.control.state import State
-from coupled_ds_ros.control.target_monitor import TargetMonitor
 from coupled_ds_ros.ros import ds_node as dsn
 from coupled_ds_ros.ros import ik_params as ikp
 from coupled_ds_ros.ros import interfaces as io
 from coupled_ds_ros.ros import target_params as tgp
+from coupled_ds_ros.ros.command_output import CommandOutput
 from coupled_ds_ros.ros.conversions import (
     fill_pose,
     fill_twist,
@@ -57,7 +57,6 @@ from coupled_ds_ros.ros.status import StatusReporter
 
 _SHARED = {"rate_hz", "base_frame", "allowed_extra_publishers", "source_check_period_s", "publish_unstamped",
            "status_rate_hz"}
-_MOVING = (State.TRACKING, State.CONVERGED)
 
 
 def _group(prefix: str, specs: tuple[ParamSpec, ...]) -> list[ParamSpec]:
@@ -83,6 +82,12 @@ def _section(values: dict[str, Any], prefix: str) -> dict[str, Any]:
     return out
 
 
+def _changed_in(changed: set[str], prefix: str) -> set[str]:
+    """The names (prefix stripped) of one node's changed parameters, plus the shared ones that changed."""
+    return {n.split(".", 1)[1] if n.startswith(prefix + ".") else n for n in changed
+            if n.startswith(prefix + ".") or "." not in n}
+
+
 def _validate(values: dict[str, Any]) -> str | None:
     return tgp.validate(_section(values, "target")) or ikp.validate(_section(values, "ik"))
 
@@ -102,26 +107,20 @@ class GraspController(Node):
         source = "given in-process"
         if ds is None:
             ds, source = dsn.load_or_fit(dv)
-        self.target = TargetMonitor(tgp.tracker_config_from(tv), tv["timeout_s"], tgp.extrapolation_from(tv))
-        self.ds = DsController(ds, DsConfig.from_values(dv))
-        if reason := check_compiled_tick(self.ds._evaluate, v["rate_hz"], self.get_logger()):
+        ds_controller = DsController(ds, DsConfig.from_values(dv))
+        if reason := check_compiled_tick(ds_controller._evaluate, v["rate_hz"], self.get_logger()):
             raise ValueError(reason)
         kin = ikp.kinematics_from(iv, *ikp.configured_urdf(iv))
         self._gripper_pub = self.create_publisher(Float64MultiArray, iv["gripper_topic"], io.command_qos())
-        self.ik = IkSupervisor(kin, ikp.ik_config_from(iv), ikp.dls_config_from(iv),
-                               make_gripper_backend(self, iv, self._publish_gripper), list(iv["joint_names"]),
-                               ikp.workspace_from(iv))  # fmt: skip
+        self.loop = GraspLoop(tgp.monitor_from(tv), ds_controller,
+                              ikp.supervisor_from(iv, kin, make_gripper_backend(self, iv, self._publish_gripper)))
+        self.target, self.ds, self.ik = self.loop.target, self.loop.ds, self.loop.ik  # read by diagnostics, tests
         self.stats = LoopStats(1.0 / v["rate_hz"])
         self._base = v["base_frame"]
-        self._ever_moved = False
         self._shut_down = False
-        self._state = State.WAITING_FOR_TARGET
 
-        position = iv["command_interface"] == "position"
-        cmd_topic = io.POSITION_COMMAND_TOPIC if position else io.VELOCITY_COMMAND_TOPIC
-        self._cmd_pub = self.create_publisher(Float64MultiArray, cmd_topic, io.command_qos())
-        self._cmd_msg = Float64MultiArray()
-        self.last_command = np.zeros(len(iv["joint_names"]))
+        self.command = CommandOutput(self, iv["command_interface"], len(iv["joint_names"]))
+        cmd_topic = self.command.topic
         self._pub_target = self.create_publisher(PoseStamped, io.TARGET_TOPIC, 10)
         self._pub_target_twist = self.create_publisher(TwistStamped, io.TARGET_TWIST_TOPIC, 10)
         self._target_msg, self._target_twist_msg = PoseStamped(), TwistStamped()
@@ -144,12 +143,12 @@ class GraspController(Node):
                                      lambda m: self._on_vicon(m.header, *pose_to_arrays(m.pose)), qos)
         self.create_subscription(JointState, io.JOINT_STATES_TOPIC, self._on_joint_state, qos)
         self.create_service(Trigger, io.REARM_SERVICE, self._on_rearm)
-        self.model = RobotModelSource(self, iv, kin, self.ik, lambda: self._ever_moved)
+        self.model = RobotModelSource(self, iv, kin, self.ik, lambda: self.loop.ever_moved)
         if v["source_check_period_s"] > 0:  # as ik_node: zeros until a check after discovery settled
             self.ik.require_graph_check(self._now_s())
         self.sources = GraphGuard(self, (io.VICON_TOPIC,),
                                   (cmd_topic, io.TWIST_TOPIC, io.TARGET_TOPIC, io.TARGET_TWIST_TOPIC, io.EE_POSE_TOPIC),
-                                  v["allowed_extra_publishers"], v["source_check_period_s"], self._on_source_fault,
+                                  v["allowed_extra_publishers"], v["source_check_period_s"], self.loop.on_source_fault,
                                   on_check=self.ik.on_graph_check, settle_s=iv["startup_graph_wait_s"])
         self._timer = control_timer(self, self.stats.period_s, self._tick)
         self.get_logger().info(
@@ -174,30 +173,21 @@ class GraspController(Node):
     def _publish_gripper(self, values: list[float]) -> None:
         self._gripper_pub.publish(Float64MultiArray(data=[float(x) for x in values]))
 
-    def _on_source_fault(self, reason: str) -> None:
-        self.target.source_fault = self.ds.source_fault = self.ik.source_fault = reason
-
     def _on_vicon(self, header: Header, p_WO: np.ndarray, q_WO: np.ndarray) -> None:
         now_ns = self._clock_ns()  # one clock read: decisions and the stamps of the two monitoring messages
-        now_s = now_ns * 1e-9
-        result = self.target.on_pose(now_s, header.frame_id, stamp_to_s(header.stamp), p_WO, q_WO)
+        result = self.loop.on_vicon(now_ns * 1e-9, header.frame_id, stamp_to_s(header.stamp), p_WO, q_WO)
         if not result.accepted:
             self.get_logger().warning(f"Vicon pose dropped: {result.reason.value}", throttle_duration_sec=1.0)
             return
-        p, q, v, w = result.p_grasp_base, result.q_grasp_base, result.v_grasp_base, result.omega_grasp_base
-        self.ds.on_target(now_s, self._base, p, q, checked=True)  # TargetMonitor checked and normalised it
-        self.ds.on_target_twist(now_s, self._base, v, w, checked=True)
-        self.ik.on_target(now_s, self._base, p, q)
-        self.ik.on_target_twist(now_s, v, w)
         target, twist = self._target_msg, self._target_twist_msg  # preallocated, filled in place
         for stamp in (target.header.stamp, twist.header.stamp):
             stamp.sec, stamp.nanosec = divmod(now_ns, 1_000_000_000)
-        fill_pose(target.pose, p, q)
-        fill_twist(twist.twist, v, w)
+        fill_pose(target.pose, result.p_grasp_base, result.q_grasp_base)
+        fill_twist(twist.twist, result.v_grasp_base, result.omega_grasp_base)
         self._target_pending = True  # published by a monitoring tick (not here: this callback delays a tick)
 
     def _on_joint_state(self, msg: JointState) -> None:
-        reason = self.ik.on_joint_state(self._now_s(), msg.name, msg.position, stamp_to_s(msg.header.stamp))
+        reason = self.loop.on_joint_state(self._now_s(), msg.name, msg.position, stamp_to_s(msg.header.stamp))
         if reason is not None:
             self.get_logger().warning(f"joint_states refused: {reason}; stopping", throttle_duration_sec=2.0)
 
@@ -206,11 +196,10 @@ class GraspController(Node):
         dv, iv, tv = _section(v, "ds"), _section(v, "ik"), _section(v, "target")
         self._monitor_decimation = int(v["monitor_decimation"])
         self.ds.config = DsConfig.from_values(dv)
-        self.ik.reconfigure(ikp.ik_config_from(iv), ikp.dls_config_from(iv), ikp.workspace_from(iv))
-        if any(n.startswith("target.") for n in changed):
-            self.target.reconfigure(tgp.tracker_config_from(tv), tv["timeout_s"], tgp.extrapolation_from(tv))
-        if any(n.startswith("ik.gripper_") for n in changed):
-            self.ik.set_gripper(make_gripper_backend(self, iv, self._publish_gripper))
+        ikp.reconfigure_supervisor(self.ik, iv, _changed_in(changed, "ik"),
+                                   lambda: make_gripper_backend(self, iv, self._publish_gripper))
+        if _changed_in(changed, "target"):
+            tgp.reconfigure_monitor(self.target, tv)
         self.get_logger().info(f"parameters changed: {sorted(changed)}")
 
     # -------------------------------------------------------------------------------- tick
@@ -221,35 +210,13 @@ class GraspController(Node):
         wall = time.perf_counter()
         self.stats.start(wall)
         now_ns = self._clock_ns()  # the one clock read of the tick: decisions and monitoring stamps
-        now_s = now_ns * 1e-9
-        target_step = self.target.step(now_s)
-        if target_step.went_stale:  # as target_node: the target stops moving
-            self.ds.on_target_twist(now_s, self._base, np.zeros(3), np.zeros(3))
-        elif (pred := target_step.prediction) is not None:  # as target_node: a dropout bridged by a prediction
-            self.ds.on_target(now_s, self._base, pred.p_grasp_base, pred.q_grasp_base)
-            self.ds.on_target_twist(now_s, self._base, pred.v_grasp_base, pred.omega_grasp_base)
-            self.ik.on_target(now_s, self._base, pred.p_grasp_base, pred.q_grasp_base)
-            self.ik.on_target_twist(now_s, pred.v_grasp_base, pred.omega_grasp_base)
-        pose = self.ik.measure()  # FK + Jacobian once per tick, shared with the IK step
-        if pose is not None:  # computed here from checked joint states: not validated again as a message
-            self.ds.on_measured_ee_pose(now_s, *pose)
-        ds_out = self.ds.step(now_s)
-        self.ik.on_twist(now_s, self._base, now_s, ds_out.twist_base[:3], ds_out.twist_base[3:])
-        out = self.ik.step(now_s)
-        if np.isfinite(out.command).all():  # position interface, arm unknown: publishing nothing holds it
-            self.last_command = out.command
-            self._cmd_msg.data = out.command.tolist()
-            self._cmd_pub.publish(self._cmd_msg)
-        state, reason = out.state, out.reason
-        if state in _MOVING and ds_out.state not in _MOVING:  # the DS holds still for a reason: say it
-            state, reason = ds_out.state, ds_out.reason
-        self._ever_moved = self._ever_moved or out.state in _MOVING
-        self._state = state
-        self.status.set(state.value, reason)
+        out = self.loop.tick(now_ns * 1e-9)
+        self.command.publish(out.command)
+        self.status.set(out.state.value, out.reason)
         self.status.tick()
         phase = self.stats.ticks % self._monitor_decimation
         if phase == 0:
-            self._publish_monitoring(ds_out.twist_base, pose, now_ns)
+            self._publish_monitoring(out.twist_base, out.ee_pose, now_ns)
         if phase == self._monitor_decimation // 2 and self._target_pending:  # a tick of its own when n ≥ 2
             self._target_pending = False
             self._pub_target.publish(self._target_msg)
@@ -269,7 +236,12 @@ class GraspController(Node):
 
     @property
     def state(self) -> State:
-        return self._state
+        return self.loop.state
+
+    @property
+    def last_command(self) -> np.ndarray:
+        """The last joint command published (UR order; rad/s, or rad for the position interface)."""
+        return self.command.last_command
 
     def _diagnostics(self) -> dict[str, Any]:
         now_s = self._now_s()
@@ -286,21 +258,13 @@ class GraspController(Node):
         return response
 
     def on_shutdown(self) -> None:
-        """The stop command several times (velocity: zeros; position: the held position)."""
+        """Publish the stop command (see :meth:`CommandOutput.publish_stop`) and release the gripper."""
         if self._shut_down:
             return
         self._shut_down = True
         self._timer.cancel()
-        velocity = self.params["ik.command_interface"] == "velocity"
-        final = np.zeros(len(self.ik.command_names)) if velocity else self.last_command
-        for _ in range(5):
-            try:
-                self._cmd_pub.publish(Float64MultiArray(data=final.tolist()))
-            except Exception as exc:  # context already gone: nothing more we can do
-                print(f"grasp_controller: could not publish the stop command at shutdown: {exc}", file=sys.stderr)
-                break
-            time.sleep(0.005)
-        self.ik.shutdown()
+        self.command.publish_stop()
+        self.loop.shutdown()
 
     def destroy_node(self) -> None:
         self.on_shutdown()

@@ -22,9 +22,7 @@ zeros only (a second ik_node started beside a running one never moves the arm).
 
 from __future__ import annotations
 
-import math
 import sys
-import time
 from typing import Any
 
 import numpy as np
@@ -34,15 +32,16 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from coupled_ds_ros.control.grasp_loop import MOVING_STATES
 from coupled_ds_ros.control.gripper import GripperBackend
-from coupled_ds_ros.control.ik_supervisor import IkSupervisor
 from coupled_ds_ros.control.state import State
 from coupled_ds_ros.core.kinematics import ArmKinematics
 from coupled_ds_ros.ros import ik_params as ikp
 from coupled_ds_ros.ros import interfaces as io
+from coupled_ds_ros.ros.command_output import CommandOutput
 from coupled_ds_ros.ros.conversions import fill_pose, pose_to_arrays, stamp_to_s, twist_to_arrays
 from coupled_ds_ros.ros.graph_guard import GraphGuard
-from coupled_ds_ros.ros.gripper_backends import GRIPPER_REBUILD_PARAMS, make_gripper_backend
+from coupled_ds_ros.ros.gripper_backends import make_gripper_backend
 from coupled_ds_ros.ros.params import DeclaredParams
 from coupled_ds_ros.ros.robot_model import RobotModelSource
 from coupled_ds_ros.ros.runtime import control_timer, sim_time_refusal, spin_until_shutdown
@@ -50,7 +49,6 @@ from coupled_ds_ros.ros.status import StatusReporter
 
 PARAM_SPECS = ikp.PARAM_SPECS
 THROTTLE_S = 2.0
-_MOVING = (State.TRACKING, State.CONVERGED)
 
 
 class IkNode(Node):
@@ -64,23 +62,17 @@ class IkNode(Node):
         p = self.params.values
         self._configured_kin = ikp.kinematics_from(p, *ikp.configured_urdf(p))
         self._gripper_pub = self.create_publisher(Float64MultiArray, p["gripper_topic"], io.command_qos())
-        self.supervisor = IkSupervisor(
-            self._configured_kin, ikp.ik_config_from(p), ikp.dls_config_from(p), self._make_backend(p),
-            list(p["joint_names"]), ikp.workspace_from(p),
-        )  # fmt: skip
+        self.supervisor = ikp.supervisor_from(p, self._configured_kin, self._make_backend(p))
         self._ever_moved = False
         self._shut_down = False
 
-        position = p["command_interface"] == "position"
-        topic = io.POSITION_COMMAND_TOPIC if position else io.VELOCITY_COMMAND_TOPIC
-        self._cmd_pub = self.create_publisher(Float64MultiArray, topic, io.command_qos())
-        self._cmd_msg = Float64MultiArray()
+        self.command = CommandOutput(self, p["command_interface"], len(p["joint_names"]))
+        topic = self.command.topic
         self._ee_pub = self.create_publisher(PoseStamped, io.EE_POSE_TOPIC, 10)
         self._ee_msg = PoseStamped()
         self._ee_msg.header.frame_id = p["base_frame"]
         self._joint_stamp = None
         self.status = StatusReporter(self, "ur5e", values=self._diagnostics, initial="WAITING_FOR_TARGET")
-        self.last_command = np.zeros(len(p["joint_names"]))
 
         qos = io.sensor_qos()
         self.create_subscription(JointState, io.JOINT_STATES_TOPIC, self._on_joint_state, qos)
@@ -123,9 +115,7 @@ class IkNode(Node):
 
     def _on_params_changed(self, changed: set[str]) -> None:
         p = self.params.values
-        self.supervisor.reconfigure(ikp.ik_config_from(p), ikp.dls_config_from(p), ikp.workspace_from(p))
-        if changed & GRIPPER_REBUILD_PARAMS:
-            self.supervisor.set_gripper(self._make_backend(p))
+        ikp.reconfigure_supervisor(self.supervisor, p, changed, lambda: self._make_backend(p))
         if "rate_hz" in changed:
             self.destroy_timer(self._timer)
             self._timer = control_timer(self, 1.0 / p["rate_hz"], self._tick)
@@ -158,9 +148,9 @@ class IkNode(Node):
         if self._shut_down:  # a cycle already queued when shutdown began must not undo the zeros
             return
         out = self.supervisor.step(self._now_s())
-        self._publish_command(out.command)
+        self.command.publish(out.command)
         self._publish_ee_pose()
-        self._ever_moved = self._ever_moved or out.state in _MOVING
+        self._ever_moved = self._ever_moved or out.state in MOVING_STATES
         self.status.set(out.state.value, out.reason)
         self.status.tick()
 
@@ -170,13 +160,6 @@ class IkNode(Node):
         return {"rate_hz": self.params["rate_hz"], "command_interface": self.params["command_interface"],
                 "rejected_joint_states": s.rejected["joint_states"], "rejected_twists": s.rejected["twist"],
                 "missed_grasps": s.missed_grasps, "untrusted_sources": s.source_fault or "none", **ages}
-
-    def _publish_command(self, command: np.ndarray) -> None:
-        if not math.isfinite(float(command @ command)):
-            return  # position interface with the arm position unknown: publishing nothing holds it
-        self.last_command = command
-        self._cmd_msg.data = command.tolist()
-        self._cmd_pub.publish(self._cmd_msg)
 
     def _publish_ee_pose(self) -> None:
         pose = self.supervisor.ee_pose
@@ -194,24 +177,13 @@ class IkNode(Node):
         return response
 
     def on_shutdown(self) -> None:
-        """Publish the stop command several times (velocity: zeros; position: the held position)."""
+        """Publish the stop command (see :meth:`CommandOutput.publish_stop`) and release the gripper."""
         if self._shut_down:
             return
         self._shut_down = True
         self._timer.cancel()
-        s = self.supervisor
-        if self.params["command_interface"] == "velocity":
-            final = np.zeros(len(s.command_names))
-        else:
-            final = self.last_command  # hold where the arm is being held
-        for _ in range(5):
-            try:
-                self._publish_command(final)
-            except Exception as exc:  # context already gone: nothing more we can do
-                print(f"ik_node: could not publish the stop command at shutdown: {exc}", file=sys.stderr)
-                break
-            time.sleep(0.005)
-        s.shutdown()
+        self.command.publish_stop()
+        self.supervisor.shutdown()
 
     def destroy_node(self) -> None:
         self.on_shutdown()
@@ -227,6 +199,11 @@ class IkNode(Node):
     @property
     def state(self) -> State:
         return self.supervisor.state
+
+    @property
+    def last_command(self) -> np.ndarray:
+        """The last joint command published (UR order; rad/s, or rad for the position interface)."""
+        return self.command.last_command
 
     @property
     def kinematics(self) -> ArmKinematics:

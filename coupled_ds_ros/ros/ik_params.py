@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from typing import Any
 
-from coupled_ds_ros.control.ik_supervisor import COMMAND_INTERFACES, IkConfig
+from coupled_ds_ros.control.gripper import GripperBackend
+from coupled_ds_ros.control.ik_supervisor import COMMAND_INTERFACES, IkConfig, IkSupervisor
 from coupled_ds_ros.control.workspace import Workspace
 from coupled_ds_ros.core.kinematics import (
     ROBOTIQ_2F85_TCP_OFFSET_M,
@@ -15,7 +17,7 @@ from coupled_ds_ros.core.kinematics import (
 )
 from coupled_ds_ros.paths import urdf_file
 from coupled_ds_ros.ros.graph_guard import SOURCE_PARAM_SPECS
-from coupled_ds_ros.ros.gripper_backends import GRIPPER_PARAM_SPECS, validate_gripper_params
+from coupled_ds_ros.ros.gripper_backends import GRIPPER_PARAM_SPECS, GRIPPER_REBUILD_PARAMS, validate_gripper_params
 from coupled_ds_ros.ros.params import ParamSpec
 
 P = ParamSpec
@@ -159,6 +161,21 @@ def kinematics_from(values: dict[str, Any], urdf_xml: str, source: str) -> ArmKi
         raise ValueError("base_frame must not be empty")
     return ArmKinematics(urdf_xml, tip_frame=values["tip_frame"], tcp_offset_xyz_m=xyz, tcp_offset_quat_wxyz=quat,
                          joint_names=names, base_frame=values["base_frame"], source=source)
+
+
+def supervisor_from(values: dict[str, Any], kinematics: ArmKinematics, gripper: GripperBackend) -> IkSupervisor:
+    """The :class:`IkSupervisor` of a set of parameter values (ik_node, grasp_controller, the trials)."""
+    return IkSupervisor(kinematics, ik_config_from(values), dls_config_from(values), gripper,
+                        list(values["joint_names"]), workspace_from(values))
+
+
+def reconfigure_supervisor(supervisor: IkSupervisor, values: dict[str, Any], changed: Iterable[str],
+                           make_gripper: Callable[[], GripperBackend]) -> None:
+    """Apply changed parameter values (``changed``: their names) to a running supervisor: the settings at
+    once, and a new gripper backend (``make_gripper()``) when a gripper connection parameter changed."""
+    supervisor.reconfigure(ik_config_from(values), dls_config_from(values), workspace_from(values))
+    if GRIPPER_REBUILD_PARAMS.intersection(changed):
+        supervisor.set_gripper(make_gripper())
 
 
 def validate(values: dict[str, Any]) -> str | None:

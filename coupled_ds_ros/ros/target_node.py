@@ -28,8 +28,8 @@ from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
 from rclpy.node import Node
 from std_msgs.msg import Header
 
+from coupled_ds_ros.control.grasp_loop import target_update
 from coupled_ds_ros.control.state import State
-from coupled_ds_ros.control.target_monitor import TargetMonitor
 from coupled_ds_ros.ros import interfaces as io
 from coupled_ds_ros.ros.conversions import (
     make_pose_stamped,
@@ -47,6 +47,8 @@ from coupled_ds_ros.ros.target_params import (  # noqa: F401  (re-exported for i
     PARAMS,
     default_values,
     extrapolation_from,
+    monitor_from,
+    reconfigure_monitor,
     tracker_config_from,
     validate,
 )
@@ -65,7 +67,7 @@ class TargetNode(Node):
             raise ValueError(reason)
         self.params = DeclaredParams(self, PARAMS, validate=validate, on_change=self._on_params_changed)
         p = self.params.values
-        self.monitor = TargetMonitor(tracker_config_from(p), p["timeout_s"], extrapolation_from(p))
+        self.monitor = monitor_from(p)
         self.zero_twists_published = 0
         self.predictions_published = 0  # extrapolated targets published through dropouts
         self._extrapolations_logged = 0
@@ -136,12 +138,12 @@ class TargetNode(Node):
         now_s = self._now_s()
         stale_after_s = self.monitor.stale_after_s()
         step = self.monitor.step(now_s)
+        update = target_update(step)  # the composed loop hands the same update to the DS and the IK
         if step.went_stale:
             self.get_logger().warning(
                 f"no good Vicon pose for {self.monitor.staleness.age_s(now_s):.3f} s > "
                 f"{stale_after_s:.3f} s: STALE_INPUT, zero target twist"
             )
-            self._publish_zero_twist()
         reason = self.monitor.source_fault
         if (pred := step.prediction) is not None:
             if self.monitor.extrapolations != self._extrapolations_logged:
@@ -152,11 +154,20 @@ class TargetNode(Node):
                     f"{self.monitor.extrapolation.horizon_s} s (total {self.monitor.extrapolations})",
                     throttle_duration_sec=self.params["log_throttle_s"])
             reason = f"extrapolating ({pred.age_s:.3f} s since the last good pose)"
-            frame, stamp = self.params["base_frame"], self.get_clock().now().to_msg()
-            self._pub_target.publish(make_pose_stamped(frame, stamp, pred.p_grasp_base, pred.q_grasp_base))
-            self._pub_twist.publish(make_twist_stamped(frame, stamp, pred.v_grasp_base, pred.omega_grasp_base))
-            self.predictions_published += 1
+        if update is not None:
+            self._publish_update(*update)
         self.status.set(step.state.value, reason)
+
+    def _publish_update(self, pose: tuple[np.ndarray, np.ndarray] | None, twist: tuple[np.ndarray, np.ndarray]) -> None:
+        """A target update on the topics (base frame, stamped now): a predicted pose, or none (the target
+        went stale: the twist is zero), then the twist."""
+        frame, stamp = self.params["base_frame"], self.get_clock().now().to_msg()
+        if pose is not None:
+            self._pub_target.publish(make_pose_stamped(frame, stamp, *pose))
+            self.predictions_published += 1
+        else:
+            self.zero_twists_published += 1
+        self._pub_twist.publish(make_twist_stamped(frame, stamp, *twist))
 
     def _diagnostics(self) -> dict[str, Any]:
         return {"accepted": self.accepted_count, "age_s": round(self.monitor.staleness.age_s(self._now_s()), 4),
@@ -164,14 +175,12 @@ class TargetNode(Node):
                 **{f"dropped_{k}": v for k, v in sorted(self.dropped.items())}}
 
     def _publish_zero_twist(self) -> None:
-        stamp = self.get_clock().now().to_msg()
         zero = np.zeros(3)
-        self._pub_twist.publish(make_twist_stamped(self.params["base_frame"], stamp, zero, zero))
-        self.zero_twists_published += 1
+        self._publish_update(None, (zero, zero))
 
     def _on_params_changed(self, names: set[str]) -> None:
         p = self.params.values
-        self.monitor.reconfigure(tracker_config_from(p), p["timeout_s"], extrapolation_from(p))
+        reconfigure_monitor(self.monitor, p)
         if "status_rate_hz" in names:
             self.destroy_timer(self._timer)
             self._timer = self.create_timer(1.0 / p["status_rate_hz"], self._on_timer)

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from coupled_ds_ros.control.target_monitor import Extrapolation
+from coupled_ds_ros.control.target_monitor import Extrapolation, TargetMonitor
 from coupled_ds_ros.control.target_tracker import TrackerConfig
 from coupled_ds_ros.core.frames import RigidTransform
 from coupled_ds_ros.ros.graph_guard import SOURCE_PARAM_SPECS
@@ -190,6 +190,16 @@ def extrapolation_from(values: dict[str, Any]) -> Extrapolation:
         max_speed_m_s=values["extrapolate_max_speed_m_s"],
         max_angular_speed_rad_s=values["extrapolate_max_angular_speed_rad_s"],
     )
+
+
+def monitor_from(values: dict[str, Any]) -> TargetMonitor:
+    """The :class:`TargetMonitor` of a set of parameter values (target_node, grasp_controller, the trials)."""
+    return TargetMonitor(tracker_config_from(values), values["timeout_s"], extrapolation_from(values))
+
+
+def reconfigure_monitor(monitor: TargetMonitor, values: dict[str, Any]) -> None:
+    """Apply changed parameter values to a running monitor (its history restarts, counters are kept)."""
+    monitor.reconfigure(tracker_config_from(values), values["timeout_s"], extrapolation_from(values))
 
 
 def default_values() -> dict[str, Any]:

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
+from coupled_ds_ros.control.grasp_loop import GraspLoop
 from coupled_ds_ros.control.gripper import GripperResult
 from coupled_ds_ros.control.ik_supervisor import IkConfig, IkSupervisor
 from coupled_ds_ros.control.state import State
@@ -339,9 +340,10 @@ def true_grasp_pose(world: PhysicsWorld) -> tuple[np.ndarray, np.ndarray]:
 class LockstepRun:
     """One trial in lock-step (see the module docstring); :meth:`run` until decided or out of time.
 
-    Each 2 ms tick (:meth:`tick`) does what ``grasp_controller``'s timer and callbacks do, in the same
-    order: the Vicon frame due (→ TargetMonitor → DS and IK targets), the joint states (→ IK), the target
-    staleness check, FK once, the DS twist, the IK step; then the command goes to the world, which steps.
+    Each 2 ms tick (:meth:`tick`) drives the one loop object every runner uses
+    (:class:`~coupled_ds_ros.control.grasp_loop.GraspLoop`) as ``grasp_controller``'s callbacks and timer
+    do: the Vicon frame due (:meth:`GraspLoop.on_vicon`), the joint states, then :meth:`GraspLoop.tick`;
+    the command goes to the world, which steps.
     """
 
     BASE = "base_link"
@@ -359,11 +361,12 @@ class LockstepRun:
         self.vicon = ViconModel(noise_m=spec.vicon_noise_m, noise_rad=spec.vicon_noise_rad,
                                 origin_error_m=spec.vicon_origin_error_m, dropouts_s=spec.vicon_dropouts_s,
                                 seed=spec.seed)
-        self.target = TargetMonitor(cfg.tracker, cfg.target_timeout_s, cfg.extrapolation)
-        self.ds = DsController(ds or default_ds(), cfg.ds)
         self.gripper = PhysicsGripper(self.world, self._advance, spec.gripper_speed_m_s, spec.gripper_force_n,
                                       on_close=self._on_close)
-        self.ik = IkSupervisor(cfg.kinematics, cfg.ik, cfg.dls, self.gripper, workspace=cfg.workspace)
+        self.loop = GraspLoop(TargetMonitor(cfg.tracker, cfg.target_timeout_s, cfg.extrapolation),
+                              DsController(ds or default_ds(), cfg.ds),
+                              IkSupervisor(cfg.kinematics, cfg.ik, cfg.dls, self.gripper, workspace=cfg.workspace))
+        self.target, self.ds, self.ik = self.loop.target, self.loop.ds, self.loop.ik
         self.monitor = OutcomeMonitor(Criterion(lift_m=spec.lift_m))
         self.trace_every_s = trace_every_s
         self.on_frame = on_frame
@@ -388,16 +391,7 @@ class LockstepRun:
         now = t + CLOCK_OFFSET_S
         self._next_vicon_s += self.vicon.period_s
         p_m, q_m, _ = self.vicon.measure(w)
-        r = self.target.on_pose(now, VICON_FRAME_ID, now, p_m, q_m)
-        if r.accepted:
-            self._on_target(now, r.p_grasp_base, r.q_grasp_base, r.v_grasp_base, r.omega_grasp_base)
-
-    def _on_target(self, now: float, p: np.ndarray, q: np.ndarray, v: np.ndarray, om: np.ndarray) -> None:
-        """A target pose and twist (measured or predicted) to the DS and the IK, as the topics deliver them."""
-        self.ds.on_target(now, self.BASE, p, q)
-        self.ds.on_target_twist(now, self.BASE, v, om)
-        self.ik.on_target(now, self.BASE, p, q)
-        self.ik.on_target_twist(now, v, om)
+        self.loop.on_vicon(now, VICON_FRAME_ID, now, p_m, q_m)  # delivered like the callback: on receipt
 
     def _physics(self, phase: str) -> None:
         """One 2 ms step of the world, the outcome monitor, and the trace."""
@@ -435,19 +429,9 @@ class LockstepRun:
         self._inputs()
         w = self.world
         now = w.time_s + CLOCK_OFFSET_S
-        self.ik.on_joint_state(now, list(UR_JOINT_NAMES), w.q_rad.tolist(), now)
-        step = self.target.step(now)
-        if step.went_stale:  # as target_node: the target stops moving
-            self.ds.on_target_twist(now, self.BASE, np.zeros(3), np.zeros(3))
-        elif (pred := step.prediction) is not None:  # as target_node: a dropout bridged by a prediction
-            self._on_target(now, pred.p_grasp_base, pred.q_grasp_base, pred.v_grasp_base, pred.omega_grasp_base)
-        pose = self.ik.measure()
-        if pose is not None:
-            self.ds.on_ee_pose(now, self.BASE, *pose)
-        ds_out = self.ds.step(now)
-        self._ds_state = ds_out.state
-        self.ik.on_twist(now, self.BASE, now, ds_out.twist_base[:3], ds_out.twist_base[3:])
-        out = self.ik.step(now)
+        self.loop.on_joint_state(now, list(UR_JOINT_NAMES), w.q_rad.tolist(), now)
+        out = self.loop.tick(now)
+        self._ds_state = out.ds.state
         w.command_velocity(out.command)
         self._physics(outcome_phase(self.ik))
 
@@ -458,7 +442,7 @@ class LockstepRun:
             while w.time_s < spec.duration_s and not self.monitor.decided:
                 self.tick()
         finally:
-            self.ik.shutdown()
+            self.loop.shutdown()
         self.monitor.finish(w.time_s)
         t_close = self.monitor.close_time_s
         err = self.close_error

@@ -1,0 +1,63 @@
+"""The joint command publisher of ``ik_node`` and ``grasp_controller``: one publish rule, one shutdown stop.
+
+The UR forward controllers apply the last command they got until the next one (docs/design.md §5): the
+velocity controller keeps moving the arm, the position controller holds it. So a command with a non-finite
+value (the position interface before the arm's position is known) is not published at all, and at shutdown
+the stop command goes out several times (velocity: zeros; position: the last position commanded) while the
+context is still valid.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from coupled_ds_ros.ros import interfaces as io
+
+#: how often, and how far apart (s), the stop command is repeated at shutdown (one may be lost)
+STOP_REPEATS = 5
+STOP_INTERVAL_S = 0.005
+
+
+class CommandOutput:
+    """Publishes the joint command (``std_msgs/Float64MultiArray`` in UR joint order: rad/s on
+    ``forward_velocity_controller/commands`` or rad on ``forward_position_controller/commands``).
+
+    Args:
+        node: the publishing node.
+        command_interface: ``velocity`` or ``position``.
+        n_joints: the command's length.
+    """
+
+    def __init__(self, node: Node, command_interface: str, n_joints: int) -> None:
+        self.velocity = command_interface == "velocity"
+        self.topic = io.VELOCITY_COMMAND_TOPIC if self.velocity else io.POSITION_COMMAND_TOPIC
+        self._node_name = node.get_name()
+        self._pub = node.create_publisher(Float64MultiArray, self.topic, io.command_qos())
+        self._msg = Float64MultiArray()
+        self.last_command = np.zeros(n_joints)  #: the last command published (rad/s or rad)
+
+    def publish(self, command: np.ndarray) -> bool:
+        """Publish ``command`` unless a value is non-finite (then nothing: the position controller holds)."""
+        if not math.isfinite(float(command @ command)):
+            return False
+        self.last_command = command
+        self._msg.data = command.tolist()
+        self._pub.publish(self._msg)
+        return True
+
+    def publish_stop(self) -> None:
+        """The stop command, :data:`STOP_REPEATS` times: zeros (velocity) or the last position (position)."""
+        final = np.zeros_like(self.last_command) if self.velocity else self.last_command
+        for _ in range(STOP_REPEATS):
+            try:
+                self.publish(final)
+            except Exception as exc:  # the context is already gone: nothing more can be done
+                print(f"{self._node_name}: could not publish the stop command at shutdown: {exc}", file=sys.stderr)
+                return
+            time.sleep(STOP_INTERVAL_S)
