@@ -36,7 +36,8 @@ from coupled_ds_ros.core.demonstration import Demonstration, GraspFrameDemonstra
 from coupled_ds_ros.tools.evaluation import random_starts, tick_times_us
 
 REPRO_DT_S = 0.002
-#: issue 13 point 6: every shape's reproduction within these (position RMSE / extent, mean angle).
+#: the accuracy goal of docs/design.md §6.4: every shape's reproduction within these
+#: (position RMSE / extent, mean angle).
 ACCURACY_GOAL_EXTENT = 0.01
 ACCURACY_GOAL_RAD = 0.01
 REPRO_DURATION_FACTOR = 1.5

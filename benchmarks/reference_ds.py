@@ -1,16 +1,16 @@
-"""A straightforward plain-numpy reference implementation of SPEC §2: the speed baseline.
+"""A straightforward plain-numpy reference implementation of docs/design.md §2: the speed baseline.
 
-Written from the SPEC, independently of the package's code paths: its own quaternion helpers, its
+Written from docs/design.md §2, independently of the package's code paths: its own quaternion helpers, its
 own forward pass with Jacobians, inverse and twist, one pose at a time with small numpy arrays (no
 numba, no batching over points). It is what a careful first implementation looks like, so the
 benchmark can say how much the package's compiled tick and batched numpy path buy.
 
-- :class:`ReferenceDS` evaluates the twist of SPEC §2.6 for a DS whose step tables come either from
+- :class:`ReferenceDS` evaluates the twist of docs/design.md §2.6 for a DS whose step tables come either from
   the package (:meth:`ReferenceDS.from_package`, for the agreement check to ~1e-9) or from
-  :func:`fit_reference` (the greedy fit of SPEC §2.3; there the N points are rows of numpy arrays,
+  :func:`fit_reference` (the greedy fit of docs/design.md §2.3; there the N points are rows of numpy arrays,
   as numpy fitting code naturally is; the fit-time baseline).
 
-Conventions as in SPEC §1: scalar-first quaternions, half-angle log/exp with the canonical log,
+Conventions as in docs/design.md §1: scalar-first quaternions, half-angle log/exp with the canonical log,
 world-frame angular velocity, ``J_ω`` defined by ``2 ġ ⊗ ḡ = J_ω ẋ``.
 """
 
@@ -97,7 +97,7 @@ def qdist(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Steps:
-    """K steps of a pose diffeomorphism (SPEC §2.3): kind (K,), centre (K, 3), vector (K, 3), width (K,)."""
+    """K steps of a pose diffeomorphism (docs/design.md §2.3): kind (K,), centre (K, 3), vector (K, 3), width (K,)."""
 
     kind: np.ndarray
     center: np.ndarray
@@ -171,7 +171,7 @@ def forward_points(steps: Steps, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarr
 
 @dataclass(frozen=True)
 class ReferenceDS:
-    """The coupled DS of SPEC §2.4–2.6, evaluated one pose at a time."""
+    """The coupled DS of docs/design.md §2.4–2.6, evaluated one pose at a time."""
 
     phi1: Steps
     phi2: Steps
@@ -242,7 +242,7 @@ def fit_reference(
     beta: float = -4.0,
     max_feedback_rad_s: float = 1.5,
 ) -> ReferenceFit:
-    """Fit the DS to one demonstration following SPEC §2.1–2.5 (plain numpy and scipy)."""
+    """Fit the DS to one demonstration following docs/design.md §2.1–2.5 (plain numpy and scipy)."""
     s = fit or FitSettings()
     start = time.perf_counter()
     t, x, q = _grasp_frame(demo, n_samples)
@@ -268,7 +268,7 @@ def fit_reference(
 
 
 def _grasp_frame(demo: Demonstration, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """SPEC §2.1: resample uniformly in time (linear / slerp), sign-continuous, relative to the last pose."""
+    """docs/design.md §2.1: resample uniformly in time (linear / slerp), sign-continuous, relative to the last pose."""
     t = np.linspace(demo.t[0], demo.t[-1], n)
     x = np.column_stack([np.interp(t, demo.t, demo.x[:, k]) for k in range(3)])
     idx = np.clip(np.searchsorted(demo.t, t, side="right") - 1, 0, len(demo.t) - 2)
@@ -295,7 +295,7 @@ def _grasp_frame(demo: Demonstration, n: int) -> tuple[np.ndarray, np.ndarray, n
 def _greedy_fit(
     src_x: np.ndarray, src_q: np.ndarray, tgt_x: np.ndarray, tgt_q: np.ndarray, s: FitSettings, translate: bool
 ) -> Steps:
-    """SPEC §2.3 greedy fit, in units of the data's extent L, then the anchoring steps at the origin."""
+    """docs/design.md §2.3 greedy fit, in units of the data's extent L, then the anchoring steps at the origin."""
     L = max(float(np.max(np.linalg.norm(np.vstack([src_x, tgt_x]), axis=1))), 1e-9)
     z, y_t, qc = src_x / L, tgt_x / L, src_q.copy()
     kinds, centers, vectors, widths = [], [], [], []

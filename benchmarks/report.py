@@ -119,7 +119,7 @@ class Target:
 
 
 def targets(variants: dict[str, list[CaseResult]], speed_row: dict | None) -> list[Target]:
-    """Each target of the issue, stated as met / not met with the numbers."""
+    """Each benchmark target, stated as met / not met with the numbers."""
     out: list[Target] = []
     pose = variants.get("pose-LASA", [])
     if pose:
@@ -150,7 +150,7 @@ def targets(variants: dict[str, list[CaseResult]], speed_row: dict | None) -> li
         worst_q = f", worst θ {fmt(column(cases, 'ds_ori_mean_rad').max())} rad" if name != "LASA" else ""
         out.append(
             Target(
-                f"{name}: every shape (issue 13, point 6)",
+                f"{name}: every shape (docs/design.md §6.4)",
                 f"RMSE ≤ {fmt(100 * ACCURACY_GOAL_EXTENT)} % of extent" + ("" if name == "LASA" else
                                                                            f" and θ ≤ {fmt(ACCURACY_GOAL_RAD)} rad"),
                 f"{len(cases) - len(missed)}/{len(cases)} shapes; worst RMSE "
@@ -443,7 +443,7 @@ def misses_table(cases: Sequence[CaseResult], pose: bool) -> str:
 
 
 MISSES_TEXT = (
-    "Goal (issue 13, point 6): every shape's position RMSE ≤ {ext} % of its extent and mean θ ≤ {rad} rad. "
+    "Goal (docs/design.md §6.4): every shape's position RMSE ≤ {ext} % of its extent and mean θ ≤ {rad} rad. "
     "Columns, all measured on this run: the gap above the goal; the time-aligned error at t = T and the "
     "largest distance of the reproduction (up to T) from the demonstrated path; Φ1's largest fit residual "
     "at the demonstration samples; greedy iterations used against `FitSettings.iterations`; translation "
@@ -595,11 +595,11 @@ def write_report(
                for t in tg]) + "\n")  # fmt: skip
 
     if speed_row:
-        add("## Speed (issue 2)\n")
+        add("## Speed\n")
         add(
             "Default grasp demonstration, N = 200, K = 150 (FitSettings.iterations; the fitted Φ1 holds one "
             "translation and one rotation step per iteration plus the anchoring steps). The reference is "
-            "`benchmarks/reference_ds.py`: SPEC §2 written plainly in numpy, one pose at a time, no numba.\n"
+            "`benchmarks/reference_ds.py`: docs/design.md §2 written plainly in numpy, one pose at a time, no numba.\n"
         )
         add(speed_section(speed_row) + "\n")
         if "speed" in figures:
@@ -656,7 +656,7 @@ def write_report(
             "(smaller ω spikes, so less lag of the integrated orientation). The value 4 was picked from a sweep "
             "of {12 (default), 6, 4} on the default demo and three pose-LASA shapes (Sshape, heee, Khamesh), "
             "made when the default FitSettings.beta was still 0.7; "
-            "β = −8 (the SPEC's range is [−8, −2]) doubles the rate at which the orientation error decays, which "
+            "β = −8 (docs/design.md §2.5: [−8, −2]) doubles the rate at which the orientation error decays, which "
             "halves the tracking lag. 'Tracking' is the mean angle between the integrated latent orientation "
             "and g2(x) (an integration effect at dt = 2 ms); 'field' is the learned orientation g1 ⊗ g2 at the "
             "reproduced positions against the demonstrated orientation at the nearest demo point.\n")  # fmt: skip
@@ -679,7 +679,7 @@ i.e. in LASA units. Three variants:
 
 - **LASA** (positions only, orientation held at the identity): fit on demo 0; demos 1–6 are the held-out
   references.
-- **pose-LASA** (SPEC §5, after Saveriano et al. 2023): pose demo i = position demo 2i with
+- **pose-LASA** (docs/design.md §6.2, after Saveriano et al. 2023): pose demo i = position demo 2i with
   q = exp(u) (half-angle exp), u = [x_2i, y_2i, x_2i+1] / 100 in raw LASA units, index 7 wrapping to
   demo 0 (demo 6 pairs with demo 0): 4 pose demos per shape from position demos (0,1), (2,3), (4,5),
   (6,0). Fit on pose demo 0; pose demos 1–3 are the held-out references. Rotation angles along a
@@ -772,7 +772,7 @@ Work the reader may compare with, and its conventions:
   learned invertible networks to a latent stable linear DS; LASA, all demos fitted; training takes
   minutes on a GPU or CPU, compare with our fit time in that light. Position only.
 - **Riemannian LASA** (Saveriano, Abu-Dakka & Kyrki, 2023, "Learning stable robotic skills on Riemannian
-  manifolds"): the unit-quaternion LASA our pose-LASA follows (SPEC §5); check their orientation error
+  manifolds"): the unit-quaternion LASA our pose-LASA follows (docs/design.md §6.2); check their orientation error
   convention (full angle θ vs θ/2 or a tangent-space norm) before comparing with our θ in rad.
 - **Seed paper** (Gao, Li & Xiao 2021, arXiv 2108.06728): the coupled DS this package implements; it
   reports grasping experiments, not LASA tables.

@@ -160,7 +160,7 @@ def _make_echo() -> Any:
 
 
 def _use_reference_tick() -> None:
-    """GraspController ticks as before issue 14's savings (benchmarks/tick_cost.py: reference_tick)."""
+    """GraspController ticks as before the per-tick savings (benchmarks/tick_cost.py: reference_tick)."""
     if str(REPO) not in sys.path:
         sys.path.insert(0, str(REPO))
     from benchmarks.tick_cost import reference_tick
@@ -187,7 +187,7 @@ def child_main(argv: list[str]) -> int:
     parser.add_argument("--rt-main-only", action="store_true",
                         help="SCHED_FIFO / CPU pinning for the main thread only (and threads it creates later)")
     parser.add_argument("--reference-tick", action="store_true",
-                        help="grasp_controller: the tick before issue 14's savings (numpy DLS and DS frame maths, "
+                        help="grasp_controller: the tick before the per-tick savings (numpy DLS and DS frame maths, "
                              "rclpy clock reads, monitoring every tick)")
     ros_args = argv[argv.index("--") + 1:] if "--" in argv else []
     args = parser.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
@@ -382,7 +382,7 @@ class Setting:
     rt_priority: int | None = None
     cpus: str = ""  # control processes; the busy loop then goes to the other CPU
     spin_timeout_s: float | None = None  # None: realtime.spin_timeout_s
-    reference_tick: bool = False  # grasp_controller: the tick before issue 14's savings (tick_cost.reference_tick)
+    reference_tick: bool = False  # grasp_controller: the tick before the per-tick savings (tick_cost.reference_tick)
     rt_main_only: bool = False  # SCHED_FIFO / pinning for the main thread only (not the DDS and timer threads)
 
     def describe(self) -> str:

@@ -1,4 +1,4 @@
-"""Speed (issue 2): fit time, per-tick twist time, batch throughput, against the plain-numpy reference.
+"""Speed: fit time, per-tick twist time, batch throughput, against the plain-numpy reference.
 
 All on one demonstration (the default grasp demo: N = 200 samples, K = 150 step pairs), in the same
 process, one after the other (nothing else of the benchmark runs meanwhile). Wall times by

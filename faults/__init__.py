@@ -1,4 +1,4 @@
-"""End-to-end fault injection for the grasp loop (GitHub issue 5): ``python faults/run.py [--quick]``.
+"""End-to-end fault injection for the grasp loop: ``python faults/run.py [--quick]``.
 
 ``recorder`` watches the wire, ``injectors`` corrupt it, ``harness`` runs the in-process loop,
 ``processes`` runs the nodes as real separate processes (kill tests), ``cases`` lists the faults and

@@ -37,7 +37,7 @@ CYCLE_S = 1.0 / 250.0
 #: measures against 50 ms; the test suite, which shares the machine with everything else, sets a wider
 #: slack through COUPLED_DS_FAULT_SLACK_S (timing figures belong in docs/reliability.md, not in flaky tests).
 SLACK_S = float(os.environ.get("COUPLED_DS_FAULT_SLACK_S", "0.05"))
-#: a stop for bad or stale input ramps down (issue 15: no one-cycle step to zero): from the IK's speed limit
+#: a stop for bad or stale input ramps down (no one-cycle step to zero): from the IK's speed limit
 #: at its acceleration limit, 1.5 rad/s at 10 rad/s² (ik_node defaults; max_stop_time_s = 0.3 s only
 #: shortens stops from faster speeds). Every bound on a ramped stop adds it.
 IK_STOP_RAMP_S = 1.5 / 10.0
@@ -753,7 +753,7 @@ def _vicon_cases() -> list[Case]:
         Case("vicon_future_stamp", "Vicon", vicon_robust_case(
             "vicon_future_stamp", inj.stamp_offset(+10.0), 0.5,
             notes="one pose stamped 10 s ahead; later poses look old until the target times out")),
-        # Since issue 15 a stamp is judged against the receiver's clock first: 11.6 days old is too old
+        # A stamp is judged against the receiver's clock first: 11.6 days old is too old
         # (max_stamp_skew_s), not merely not increasing; 0.2 s back (for 0.1 s) is within the 0.5 s skew and
         # behind the last accepted stamp throughout, so not increasing.
         Case("vicon_past_stamp", "Vicon", d("vicon_past_stamp", inj.stamp_offset(-1e6, once=False),

@@ -1,4 +1,4 @@
-"""Discovery stalls (issue 15): does a node joining the ROS domain freeze the running loop?
+"""Discovery stalls: does a node joining the ROS domain freeze the running loop?
 
 The loop runs as five separate processes (:class:`~faults.processes.Loop`). A separate process then
 joins the domain ``joins`` times (``rclpy.init``, one node with a publisher and a subscription, spin

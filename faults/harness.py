@@ -38,7 +38,7 @@ class Harness:
     ) -> None:
         self.sim = GraspSim("static", ds=ds, rate_hz=rate_hz, context=context)
         self.sim.executor.remove_node(self.sim.vicon)  # fault_vicon publishes instead
-        # ... and fake_vicon's publisher leaves the graph: target_node refuses two Vicon sources (issue 15)
+        # ... and fake_vicon's publisher leaves the graph: target_node refuses two Vicon sources
         self.sim.vicon.destroy_publisher(self.sim.vicon._pub)
         # ... and its timer stops, so a case that spins it for its parameter services (parameters_refused)
         # does not publish on the destroyed publisher (InvalidHandle in the full run)

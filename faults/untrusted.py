@@ -1,4 +1,4 @@
-"""Issue 15: an untrusted graph. The loop runs as five separate processes (the installed executables,
+"""An untrusted graph. The loop runs as five separate processes (the installed executables,
 :class:`~faults.processes.Loop`); an attacker in the observer process (a separate process from the loop,
 on the same loopback DDS domain) publishes what an unlucky lab would: a Vicon source with a wrong clock,
 a second twist publisher, another robot's latched ``/robot_description``, a second Vicon bridge, a second
@@ -54,8 +54,8 @@ from faults.cases import SLACK_S, Outcome
 from faults.processes import RATE_HZ, STARTUP_TIMEOUT_S, Loop
 from faults.recorder import Recorder
 
-#: the TCP may move at most this far (m) during a settled attack (issue 15: "never more than 5 mm toward a
-#: wrong pose"; measured as any motion, which is stricter)
+#: the TCP may move at most this far (m) during a settled attack (the requirement: never more than 5 mm toward a
+#: wrong pose; measured as any motion, which is stricter)
 MAX_TCP_MOTION_M = 0.005
 #: a gripper close with the TCP further than this (m) from the honest grasp pose is a close away from the
 #: bottle (ik_node closes within grasp_position_tolerance_m = 5 mm of its target; 2 mm of slack)

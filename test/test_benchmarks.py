@@ -54,7 +54,7 @@ def _check_figures(fig_dir: Path, names: list[str]) -> None:
 
 def test_quick_run_default_demo_and_speed(tmp_path):
     text, data, fig_dir = _run(tmp_path, "--shapes", "none", "--starts", "6")
-    for heading in ("# Benchmarks", "## Targets", "## Speed (issue 2)", "## Protocol", "## Results: default demo",
+    for heading in ("# Benchmarks", "## Targets", "## Speed\n", "## Protocol", "## Results: default demo",
                     "## Published results to compare with"):  # fmt: skip
         assert heading in text
     assert "--quick" in text and "Machine:" in text and "numpy" in text
@@ -99,7 +99,7 @@ def test_pose_lasa_rule():
 
     shape = lasa.load_shape("Sshape")
     assert len(shape.pos) == 7 and shape.n_pose_demos == 4
-    last = shape.pose_demo(3)  # position demo 6, paired with demo 0 (SPEC §5)
+    last = shape.pose_demo(3)  # position demo 6, paired with demo 0 (docs/design.md §6.2)
     u = np.column_stack([shape.pos[6][:, 0], shape.pos[6][:, 1], shape.pos[0][:, 0]]) / 100.0
     np.testing.assert_allclose(last.q, quat.make_continuous(quat.exp(u)), atol=1e-12)
     np.testing.assert_allclose(last.x[:, :2], shape.pos[6] * 1e-3)

@@ -1,4 +1,4 @@
-"""The coupled-ds command-line contract (issue 13, point 4): every bad input gets one exact line on
+"""The coupled-ds command-line contract: every bad input gets one exact line on
 stderr and exit code 2, never a traceback and never exit 0 with garbage; the odd-but-valid inputs
 give a correct result."""
 

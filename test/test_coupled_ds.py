@@ -1,4 +1,4 @@
-"""The coupled DS (SPEC §2.5–2.7, §2.9 T3, T5): push-forward, feedforward, sign invariance,
+"""The coupled DS (docs/design.md §2.5–2.7, §2.9 T3, T5): push-forward, feedforward, sign invariance,
 convergence from anywhere, reproduction, synchronisation, speed limiting, 180° hysteresis."""
 
 import numpy as np

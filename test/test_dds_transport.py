@@ -1,4 +1,4 @@
-"""The loopback UDP profile (config/fastdds_udp_loopback.xml) and why LOCALHOST cannot carry it (issue 15).
+"""The loopback UDP profile (config/fastdds_udp_loopback.xml) and why LOCALHOST cannot carry it.
 
 Each test runs fresh processes: Fast DDS reads its profile file once per process, at the first participant.
 """

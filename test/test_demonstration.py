@@ -1,4 +1,4 @@
-"""Demonstration files: preprocessing of SPEC §2.1 and a clear error for every bad file."""
+"""Demonstration files: preprocessing of docs/design.md §2.1 and a clear error for every bad file."""
 
 import numpy as np
 import pytest

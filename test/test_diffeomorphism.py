@@ -1,4 +1,4 @@
-"""The pose diffeomorphism (SPEC §2.3, §2.9 T1, T2, T4): Jacobians by finite differences, exact
+"""The pose diffeomorphism (docs/design.md §2.3, §2.9 T1, T2, T4): Jacobians by finite differences, exact
 inverse, orientation-preserving, invertibility margin, exact anchoring."""
 
 import numpy as np

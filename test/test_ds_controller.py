@@ -31,7 +31,7 @@ def relative_pose(p_E, q_E, p_G, q_G):
 
 
 def test_relative_motion_follows_the_ds_while_the_target_moves(ctrl, default_ds):
-    """SPEC §2.8: moving the TCP by the output twist and the grasp frame by its own twist for a short δ
+    """docs/design.md §2.8: moving the TCP by the output twist and the grasp frame by its own twist for a short δ
     changes the relative pose by exactly the (limited) DS twist in G (central finite differences)."""
     demo = default_ds.demo
     p_E = P_G + quat.rotate(Q_G, demo.x[40])

@@ -1,4 +1,4 @@
-"""Moving-target math (SPEC §2.8) and the Vicon filtering pipeline (SPEC §4), without ROS."""
+"""Moving-target math (docs/design.md §2.8) and the Vicon filtering pipeline (docs/design.md §4), without ROS."""
 
 import math
 
@@ -159,7 +159,7 @@ def _v(x, y, z):
         (P_OK, [1.0, np.nan, 0.0, 0.0], DropReason.NON_FINITE),  # one NaN: corruption, not occlusion
         (P_OK, [-np.inf, 0.0, 0.0, 0.0], DropReason.NON_FINITE),
         ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),  # the SDK's cleared output
-        ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),  # OPT4SMART: zeros + identity (SPEC §4)
+        ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),  # OPT4SMART (docs/design.md §5.4)
         ([0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], DropReason.OCCLUDED),  # SDK header: [1,0,0,0] in x,y,z,w
         ([0.0, 0.0, 0.0], [np.nan] * 4, DropReason.OCCLUDED),  # zero q through tf2::setRotation → NaN
         ([-0.0, 0.0, -0.0], [1.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),
@@ -469,7 +469,7 @@ def test_tracker_drops_motion_capture_tracking_unknown_orientation_as_occlusion(
 
 
 def test_tracker_refuses_a_stamp_an_hour_ahead_and_keeps_the_real_stream():
-    """Issue 15 §1: one pose stamped 1 h ahead used to pass the gate from anywhere and lock the stream out."""
+    """One pose stamped 1 h ahead used to pass the gate from anywhere and lock the stream out."""
     tr = _tracker()
     for k in range(10):
         _recv(tr, 0.005 * k, P_OK)

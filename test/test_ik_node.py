@@ -190,7 +190,7 @@ def test_no_motion_is_commanded_before_the_graph_check_after_the_discovery_settl
 
 
 def test_an_ik_node_started_beside_another_commander_never_moves_and_reports_fault(make):
-    """The second-ik_node case of issue 15: the other publisher exists before this node starts."""
+    """A second ik_node started beside a running one: the other publisher exists before this node starts."""
     h = make(startup_graph_wait_s=1.0)
     other = h.io.create_publisher(Float64MultiArray, "/forward_velocity_controller/commands", 10)
     h.io.create_timer(0.01, lambda: other.publish(Float64MultiArray(data=[0.0] * 6)))

@@ -459,7 +459,7 @@ def test_without_gripper_feedback_the_lift_waits_for_the_fingers_to_close(kin):
 
 # ------------------------------------------------------------------------ links off the table
 
-#: The posture seed 32 of the physics benchmark reached before its elbow housing hit the table (issue 12):
+#: The posture seed 32 of an earlier physics benchmark run reached before its elbow housing hit the table:
 #: shoulder lift past −π, elbow folded; the elbow housing ~7 cm above the table top.
 Q_FOLDED = np.array([-1.55, -3.29, 2.68, 2.31, 0.49, -3.56])
 

@@ -1,4 +1,4 @@
-"""Quaternion conventions of SPEC §1, checked against scipy and against calculus."""
+"""Quaternion conventions of docs/design.md §1, checked against scipy and against calculus."""
 
 import numpy as np
 from scipy.spatial.transform import Rotation

@@ -1,4 +1,4 @@
-"""target_node in process: QoS, composed grasp pose, bad input (SPEC §4), staleness, parameters."""
+"""target_node in process: QoS, composed grasp pose, bad input (docs/design.md §4), staleness, parameters."""
 
 import math
 import time

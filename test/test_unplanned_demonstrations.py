@@ -1,4 +1,4 @@
-"""Demonstrations nobody planned for (issue 13): turns beyond 180°, wrong units, files written the
+"""Demonstrations nobody planned for: turns beyond 180°, wrong units, files written the
 other way, pauses; and the fit-time rollout check that keeps a spinning model from being written."""
 
 import dataclasses
@@ -102,7 +102,7 @@ def test_rollout_check_catches_a_model_that_runs_too_fast():
 
 @pytest.mark.parametrize("deg", [90.0, 179.0])
 def test_fitted_models_stay_within_speed_and_turning_bounds_from_fresh_random_starts(deg):
-    """The done-when of issue 13, with starts the fit-time check did not see (seed 1, 96 starts)."""
+    """Fitted models stay within the rollout bounds from starts the fit-time check did not see (seed 1, 96 starts)."""
     ds = CoupledDS.fit(validate(*turning_demo(deg)))
     check = check_rollouts(ds, 96, seed=1)
     assert check.ok, check.describe()

@@ -1,4 +1,4 @@
-"""Issue 15, quick form: three attacks on the graph, each against the loop as five separate processes over
+"""The untrusted graph, quick form: three attacks on the graph, each against the loop as five separate processes over
 loopback DDS (faults/untrusted.py; all of them run in ``make faults``). Pass criteria are measured on the
 TCP (forward kinematics of the simulated arm's /joint_states): at most 5 mm toward the attacker's pose,
 every gripper close within 7 mm of the bottle's grasp pose, and the reaction logged with its reason.

@@ -1,5 +1,5 @@
 """Each fake Vicon bridge against the tracker, without DDS: a client with today's known mistake fails, the
-tracker keeps the last good target through the bridge's occlusion (SPEC §4, issue 10 §2)."""
+tracker keeps the last good target through the bridge's occlusion (docs/design.md §4, §5.4)."""
 
 import math
 
@@ -52,7 +52,8 @@ def _tracker(bridge: str) -> TargetTracker:
 
 
 def _old_validate_pose(p, q, unit_tolerance=0.05, occluded_position=None):
-    """The rule before issue 10: occlusion only when position and all four quaternion components are 0."""
+    """The earlier rule, which OPT4SMART's occlusion (zeros with the identity) slipped through: occlusion
+    only when position and all four quaternion components are 0."""
     p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
         return PoseCheck(None, None, DropReason.NON_FINITE)

@@ -1,6 +1,6 @@
 """The DS side of the loop as a ROS-free cycle object: latest inputs in, one base-frame twist out per tick.
 
-Per :meth:`DsController.step` (SPEC §2.6, §2.8), all poses in the robot base frame b:
+Per :meth:`DsController.step` (docs/design.md §2.6, §2.8), all poses in the robot base frame b:
 
     end-effector pose (p_E, q_E) + grasp pose (p_G, q_G) ──> pose in G: x′ = R_Gᵀ(p_E − p_G), q′ = q̄_G ⊗ q_E
     ──> DS twist (ẋ′, ω′) in G ──> limit (one factor for the whole 6-D twist)
@@ -83,7 +83,7 @@ class DsController:
 
     Args:
         ds: the fitted DS; its compiled evaluator is built here (one per controller: it keeps the
-            180° side memory of SPEC §2.7 between ticks).
+            180° side memory of docs/design.md §2.7 between ticks).
         config: settings; replace :attr:`config` at any time (a parameter change).
     """
 

@@ -130,7 +130,7 @@ class _Phase:
 _ZERO3 = np.zeros(3)
 #: after joint states from two sources (positions that jumped further than the arm can move), FAULT until
 #: none came for this long (s): a joint_state_publisher at 10 Hz or a replay interleaved with the arm's
-#: stream would otherwise stop and restart the arm at every conflicting message (issue 15)
+#: stream would otherwise stop and restart the arm at every conflicting message
 JOINT_STATE_CONFLICT_HOLD_S = 1.0
 
 
@@ -217,8 +217,8 @@ class IkSupervisor:
         From ``now_s`` (the node's start, s) no motion is commanded (zeros only) until
         :meth:`on_graph_check` has reported a check made at least ``startup_graph_wait_s`` later: before
         discovery has settled a second ik_node already driving the arm is invisible, and a new node that
-        moved at once would interleave its commands with it (issue 15: 7.8 and 14.4 mm toward the second
-        node's pose before its first check).
+        moved at once would interleave its commands with it (measured: the TCP moved 7.8 and 14.4 mm toward the
+        second node's pose before that node's first check).
         """
         self._graph_wait_from_s = now_s
         self._graph_settled = False

@@ -1,6 +1,6 @@
 """The one input policy of the package: what a pose, a twist, a frame and a stamp must be to be used.
 
-Every node and every control object checks its inputs here, with the same rules (SPEC §4):
+Every node and every control object checks its inputs here, with the same rules (docs/design.md §4):
 
 - **pose** (position m, quaternion scalar-first ``[w, x, y, z]``): :func:`check_pose` — the Vicon rules of
   :func:`~coupled_ds_ros.control.target_tracker.validate_pose` (finite, occlusion sentinels, non-zero

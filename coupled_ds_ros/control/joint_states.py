@@ -1,4 +1,4 @@
-"""Arm joint positions from ``/joint_states`` messages, merged by joint name (SPEC §3, §4). No ROS imports.
+"""Arm joint positions from ``/joint_states`` messages, merged by joint name (docs/design.md §3, §4). No ROS imports.
 
 Real graphs publish several JointState streams on one topic (the UR driver's broadcaster, a gripper's
 broadcaster, ``joint_state_publisher``), in any order, each with its own name list. So:

@@ -3,7 +3,7 @@
 The workspace guard (:mod:`coupled_ds_ros.control.workspace`) keeps the **TCP** above the table; the elbow,
 the forearm and the wrists can still reach it: in physics the arm folded (shoulder lift past −π, elbow at
 ≈ 3 rad) and the upper arm's elbow housing hit the table behind the robot with the joints' full torque
-(issue 12: the 4 ``unsafe`` trials of docs/grasping.md). So for each of a few **collision points** — a
+(4 ``unsafe`` physics trials in an earlier docs/grasping.md). So for each of a few **collision points** — a
 point in a link frame with the radius of the link's housing there (:data:`UR5E_LINK_POINTS`, the outer
 dimensions of the UR5e drawing, the same as the MuJoCo scene's shapes) — the height of its lowest
 surface point above the table plane ``z = table_z_m`` of the base frame is ``h = z − radius − table_z``.

@@ -1,4 +1,4 @@
-"""The status every node reports (SPEC §3). No ROS imports."""
+"""The status every node reports (docs/design.md §3.4). No ROS imports."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import enum
 
 
 class State(enum.Enum):
-    """The state machine every node reports (SPEC §3)."""
+    """The state machine every node reports (docs/design.md §3.4)."""
 
     WAITING_FOR_TARGET = "WAITING_FOR_TARGET"
     TRACKING = "TRACKING"

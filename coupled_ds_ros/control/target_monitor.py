@@ -8,7 +8,7 @@ pose is accepted wherever the bottle is) and the caller publishes one zero targe
 
 **Extrapolation through short dropouts** (:class:`Extrapolation`, off unless given). A carried bottle does
 not stop when Vicon loses it: holding the last pose makes the arm stop while the person walks on into the
-open fingers (docs/grasping.md, issue 12). So when no good pose arrived for more than ``after_s`` and the
+open fingers (docs/grasping.md, in physics). So when no good pose arrived for more than ``after_s`` and the
 last accepted twist is *plausible* — linear speed in [``min_speed_m_s``, ``max_speed_m_s``] and angular
 speed ≤ ``max_angular_speed_rad_s``, all finite — :meth:`TargetMonitor.step` returns a prediction of the
 grasp pose at ``now_s``, the last pose moved on with that twist (constant twist: ``p = p₀ + v Δt``,

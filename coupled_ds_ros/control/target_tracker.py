@@ -1,4 +1,4 @@
-"""Vicon target filtering for the target node (SPEC §2.8, §4). No ROS imports.
+"""Vicon target filtering for the target node (docs/design.md §2.8, §4). No ROS imports.
 
 The per-Vicon-message pipeline at 100–250 Hz: :func:`validate_pose` (the shared input policy),
 :class:`OutlierGate`, :class:`TwistEstimator`, :class:`StalenessMonitor`, and :class:`TargetTracker`
@@ -10,8 +10,8 @@ Frames and units as in :mod:`coupled_ds_ros.core.frames`; quaternions scalar-fir
 - OPT4SMART ``ros2-vicon-receiver`` v1.0.x (``vicon_receiver/src/communicator.cpp``) never reads the
   SDK's ``Occluded`` flag: an occluded segment keeps being published with the SDK's cleared translation,
   exactly ``(0, 0, 0)`` m, passed through ``tf2::doTransform`` with the ``map_xyz``/``map_rpy`` static
-  transform (so exactly ``map_xyz`` when that is set). The rotation is the identity per the issue reports
-  and SPEC §4, ``[1,0,0,0]`` in the SDK's x,y,z,w order per the DataStream SDK 1.12 header, or all zeros
+  transform (so exactly ``map_xyz`` when that is set). The rotation is the identity as users of the bridge report it
+  (docs/design.md §5.4), ``[1,0,0,0]`` in the SDK's x,y,z,w order per the DataStream SDK 1.12 header, or all zeros
   per the SDK 1.12 source (``ClientUtils::Clear``), which ``tf2::Matrix3x3::setRotation`` turns into NaN.
   Hence the rule: **a position exactly equal to the occlusion position is occlusion, whatever the
   quaternion** (a real marker is never at exactly 0.000000 m on all three axes).
@@ -201,7 +201,7 @@ class OutlierGate:
     **Rule.** Let ``(t₀, p₀, q₀)`` be the last accepted sample (t: receipt time, s). A sample
     ``(t, p, q)`` is *consistent* with it when ``‖p − p₀‖ ≤ v_max (t − t₀) + slack_m`` and
     ``d(q, q₀) ≤ ω_max (t − t₀) + slack_rad``
-    (``d`` the rotation angle of SPEC §1; the slacks absorb measurement noise at small dt). Consistent
+    (``d`` the rotation angle of docs/design.md §1; the slacks absorb measurement noise at small dt). Consistent
     samples are accepted. Because the bound grows with t − t₀, a genuine move during a gap (or during a
     long run of rejections) passes once it is physically reachable.
 

@@ -1,4 +1,4 @@
-"""Compiled single-point kernels for the control tick (SPEC §2.6): the inverse of Φ1, the forward
+"""Compiled single-point kernels for the control tick (docs/design.md §2.6): the inverse of Φ1, the forward
 passes of Φ1 and Φ2 with Jacobians, and the coupled-DS twist, in one call.
 
 Written as scalar loops over the step table of :class:`~coupled_ds_ros.core.diffeomorphism.PoseDiffeomorphism`
@@ -96,7 +96,7 @@ def inverse_position(kind, center, vector, width, y, x_out, tol, max_iter):
 
 @jit
 def forward_jacobians(kind, center, vector, width, x, y, g, J_h, J_w):
-    """h(x) → y, g(x) → g, ∂h/∂x → J_h, J_ω → J_w (all written in place; SPEC §2.3 recursion)."""
+    """h(x) → y, g(x) → g, ∂h/∂x → J_h, J_ω → J_w (all written in place; docs/design.md §2.3 recursion)."""
     y[0], y[1], y[2] = x[0], x[1], x[2]
     g[0], g[1], g[2], g[3] = 1.0, 0.0, 0.0, 0.0
     for i in range(3):
@@ -141,7 +141,7 @@ def ds_twist(
     P, v_lat, r0_l1, beta, max_feedback, hysteresis, e_prev,
     out, e_out, x,
 ):  # fmt: skip
-    """Coupled-DS twist at the pose (x_b, q_b) of space B (SPEC §2.5–2.7) into out = [v (3), ω (3)].
+    """Coupled-DS twist at the pose (x_b, q_b) of space B (docs/design.md §2.5–2.7) into out = [v (3), ω (3)].
 
     ``hysteresis`` < 0: canonical log (stateless). ≥ 0: the error quaternion keeps the sign of
     ``e_prev`` and flips only when its scalar part falls below −hysteresis (no chatter at 180°).

@@ -1,4 +1,4 @@
-"""The coupled position + orientation DS learned from one demonstration (SPEC §2.2, 2.4–2.7).
+"""The coupled position + orientation DS learned from one demonstration (docs/design.md §2.2, 2.4–2.7).
 
 From a demonstration B (in its grasp frame G) build
 
@@ -38,7 +38,7 @@ from coupled_ds_ros.core.diffeomorphism import (
 
 @dataclass(frozen=True)
 class DSSettings:
-    """Settings of the DS (defaults follow SPEC §2.5, 2.7).
+    """Settings of the DS (defaults follow docs/design.md §2.5, 2.7).
 
     Attributes:
         n_samples: demonstration resampling N (uniform in time).
@@ -47,7 +47,7 @@ class DSSettings:
         r0_fraction: r0 as a fraction of ‖x′_1‖: below ~r0 from the goal the speed falls linearly.
         beta: orientation feedback gain β < 0 (the angle decays at rate ½ γ2 |β| per second).
         max_feedback_angular_speed_rad_s: γ2 saturates the feedback term to this speed (rad/s).
-        hysteresis: δ of the 180° flip rule (SPEC §2.7), on the scalar part of the error quaternion.
+        hysteresis: δ of the 180° flip rule (docs/design.md §2.7), on the scalar part of the error quaternion.
         check_starts: random starts of the fit-time rollout check (:func:`check_rollouts`); 0 skips it.
         fit: settings of both diffeomorphism fits.
     """
@@ -178,7 +178,7 @@ class CoupledDS:
         return v_b, w_b
 
     def latent_twist(self, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The DS in A (SPEC §2.5): ``ẋ = γ1 P x``, ``ω = γ2 β log(e) + Ad(e) J_ω2 ẋ``, ``e = q ⊗ ḡ2(x)``.
+        """The DS in A (docs/design.md §2.5): ``ẋ = γ1 P x``, ``ω = γ2 β log(e) + Ad(e) J_ω2 ẋ``, ``e = q ⊗ ḡ2(x)``.
 
         x (N, 3) m, q (N, 4) → (ẋ (N, 3) m/s, ω (N, 3) rad/s, world frame). Canonical log.
         """
@@ -263,7 +263,7 @@ class TwistEvaluator:
     """Single-pose twist evaluation for a control loop (compiled; ~tens of µs at K ≈ 150).
 
     Keeps the sign of the orientation error between calls, so that at 180° the field picks one
-    side and flips only past the hysteresis (SPEC §2.7). Call :meth:`reset` when the target jumps.
+    side and flips only past the hysteresis (docs/design.md §2.7). Call :meth:`reset` when the target jumps.
     """
 
     def __init__(self, ds: CoupledDS) -> None:
@@ -401,7 +401,7 @@ def check_rollouts(ds: CoupledDS, n_starts: int = 32, seed: int = 0) -> RolloutC
 
 
 def latent_trajectories(demo_b: GraspFrameDemonstration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """SPEC §2.2: positions of A (and D) (N, 3), orientations of A (N, 4) and of D (N, 4)."""
+    """docs/design.md §2.2: positions of A (and D) (N, 3), orientations of A (N, 4) and of D (N, 4)."""
     n = len(demo_b.t)
     s = (n - 1 - np.arange(n)) / (n - 1)
     x = s[:, None] * demo_b.x[0]
@@ -414,7 +414,7 @@ def limit_twist(twist: np.ndarray, max_linear: float, max_angular: float) -> tup
     """Scale the whole 6-D twist ``[v, ω]`` by one factor so ‖v‖ ≤ max_linear and ‖ω‖ ≤ max_angular.
 
     Scaling the parts separately would break the feedforward cancellation and the synchronisation
-    (SPEC §2.7). Returns the limited twist and the factor (1 when within limits).
+    (docs/design.md §2.7). Returns the limited twist and the factor (1 when within limits).
     """
     twist = np.asarray(twist, dtype=float)
     nl = float(np.linalg.norm(twist[:3]))

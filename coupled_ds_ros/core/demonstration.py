@@ -1,4 +1,4 @@
-"""Demonstrations: load, validate, and preprocess into the grasp frame (SPEC §2.1).
+"""Demonstrations: load, validate, and preprocess into the grasp frame (docs/design.md §2.1).
 
 A demonstration is a sequence of timed end-effector poses ``(t_i, x_i, q_i)`` in any frame; its last
 pose is the grasp (the attractor). Files:
@@ -155,7 +155,7 @@ def rotation_from_final(q: np.ndarray) -> np.ndarray:
 def check_rotation_range(demo: Demonstration, source: str = "demonstration") -> None:
     """Refuse a demonstration whose orientation is ever more than 180° from its final one.
 
-    The latent orientation of A is ``(q′_1)^s`` with the canonical log (SPEC §2.2): it lives in the
+    The latent orientation of A is ``(q′_1)^s`` with the canonical log (docs/design.md §2.2): it lives in the
     ball ‖log q‖ ≤ π/2 and turns at most 180°, the shortest way. A demonstration turning θ > 180°
     towards its grasp leaves A turning 360° − θ the other way, so g1 = q′_B ⊗ q̄_A would have to make
     a full turn along the path; the greedy fit, whose distances and corrections are sign-invariant

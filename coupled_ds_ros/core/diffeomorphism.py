@@ -1,4 +1,4 @@
-"""The pose diffeomorphism ``Φ(x, q) = (h(x), g(x) ⊗ q)`` of SPEC §2.3 (batched numpy path).
+"""The pose diffeomorphism ``Φ(x, q) = (h(x), g(x) ⊗ q)`` of docs/design.md §2.3 (batched numpy path).
 
 ``Φ`` is a composition of K steps, each either
 
@@ -108,7 +108,7 @@ class PoseDiffeomorphism:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``h(x)``, ``g(x)``, ``J_h = ∂h/∂x`` (N, 3, 3) and ``J_ω`` (N, 3, 3), ``2 ġ ⊗ ḡ = J_ω ẋ``.
 
-        One sweep (SPEC §2.3): ``J_h ← (I − 2ρ² k v (y − c)ᵀ) J_h`` before translating, and
+        One sweep (docs/design.md §2.3): ``J_h ← (I − 2ρ² k v (y − c)ᵀ) J_h`` before translating, and
         ``J_ω ← R(R_j) J_ω + 2 u_j (∇w_j(y)ᵀ J_h)`` with ``∇w_j = −2σ² w (y − c)``.
         """
         y = np.array(x, dtype=float, copy=True).reshape(-1, 3)
@@ -188,7 +188,7 @@ def _solve_translation_weight(a: np.ndarray, v: np.ndarray, w2: float, tol: floa
 
 @dataclass(frozen=True)
 class FitSettings:
-    """Greedy fitting settings (SPEC §2.3). Lengths are relative to the data's extent L, so one set of
+    """Greedy fitting settings (docs/design.md §2.3). Lengths are relative to the data's extent L, so one set of
     settings serves a 5 cm and a 50 cm demonstration.
 
     Attributes:
@@ -259,7 +259,7 @@ def fit_pose_diffeomorphism(
     translate: bool = True,
     anchor: bool = True,
 ) -> tuple[PoseDiffeomorphism, FitReport]:
-    """Greedy fit of Φ mapping each source pose to its target pose (one-to-one, SPEC §2.3).
+    """Greedy fit of Φ mapping each source pose to its target pose (one-to-one, docs/design.md §2.3).
 
     Args:
         source_x, target_x: (N, 3) positions, m.

@@ -1,4 +1,4 @@
-"""One DS control tick in one compiled call: the frame maths around the coupled-DS twist (SPEC §2.6, §2.8).
+"""One DS control tick in one compiled call: the frame maths around the coupled-DS twist (docs/design.md §2.6, §2.8).
 
 What :meth:`~coupled_ds_ros.control.ds_controller.DsController.step` does between its input checks and its
 state decision, with the same formulas in the same order:

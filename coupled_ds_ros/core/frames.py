@@ -1,8 +1,8 @@
-"""Rigid transforms and the moving-target re-anchoring (SPEC §2.8). No ROS imports.
+"""Rigid transforms and the moving-target re-anchoring (docs/design.md §2.8). No ROS imports.
 
 Frames: robot base **b**, Vicon world **W**, tracked object **O** (the bottle), grasp frame **G**, end
 effector **E**. A pose ``T_ab = (p, q)`` is the pose of frame b expressed in frame a: position in metres,
-quaternion Hamilton scalar-first ``[w, x, y, z]`` (SPEC §1), so ``p_a = R(q) p_b + p``. Angular velocities
+quaternion Hamilton scalar-first ``[w, x, y, z]`` (docs/design.md §1), so ``p_a = R(q) p_b + p``. Angular velocities
 are world-frame (spatial) vectors in rad/s, expressed in the frame named by the variable (``_base``).
 
 :class:`RigidTransform` is the one pose composition of the package; :func:`compose_grasp_pose`,
@@ -74,7 +74,7 @@ class RigidTransform:
 def compose_grasp_pose(
     T_bW: RigidTransform, p_WO: ArrayLike, q_WO: ArrayLike, T_OG: RigidTransform
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Grasp pose in the base frame, ``T_bG = T_bW T_WO T_OG`` (SPEC §2.8).
+    """Grasp pose in the base frame, ``T_bG = T_bW T_WO T_OG`` (docs/design.md §2.8).
 
     ``T_bW`` is the pose of the Vicon world in the robot base (calibration), ``(p_WO, q_WO)`` the
     measured object pose in the Vicon world, ``T_OG`` the grasp offset (pose of G in the object frame).
@@ -98,7 +98,7 @@ def compose_grasp_pose(
 def pose_in_grasp_frame(
     p_E: ArrayLike, q_E: ArrayLike, p_G: ArrayLike, q_G: ArrayLike
 ) -> tuple[np.ndarray, np.ndarray]:
-    """End-effector pose expressed in the grasp frame G (space B of SPEC §1, §2.8).
+    """End-effector pose expressed in the grasp frame G (space B of docs/design.md §1, §2.8).
 
     ``x′ = R_Gᵀ (p_E − p_G)``, ``q′ = q̄_G ⊗ q_E``. Inputs ``p_E, p_G`` (3,) m and ``q_E, q_G`` (4,)
     unit scalar-first, all in the same (base) frame. Returns ``(x′ (3,) m, q′ (4,))``; q′ keeps the sign
@@ -121,7 +121,7 @@ def twist_to_base(
     v_G: ArrayLike,
     omega_G: ArrayLike,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """End-effector twist in the base frame from the DS twist in the grasp frame (SPEC §2.8).
+    """End-effector twist in the base frame from the DS twist in the grasp frame (docs/design.md §2.8).
 
     ``v_E = R_G ẋ′ + v_G + ω_G × (p_E − p_G)``, ``ω_E = R_G ω′ + ω_G``.
 

@@ -1,6 +1,6 @@
 """Arm kinematics (Pinocchio) and the damped-least-squares velocity IK that the IK node runs.
 
-No ROS here. Conventions (SPEC §1):
+No ROS here. Conventions (docs/design.md §1):
 
 - Poses are in the arm's **base frame** (``base_link`` by default: REP-103, x forward, z up), positions
   in m, quaternions scalar-first ``[w, x, y, z]``.

@@ -1,4 +1,4 @@
-"""Unit quaternions, one convention for the whole package (SPEC §1).
+"""Unit quaternions, one convention for the whole package (docs/design.md §1).
 
 - Hamilton product, **scalar-first** ``[w, x, y, z]``. ROS messages are ``x, y, z, w``: convert only at
   the message boundary with :func:`from_xyzw` / :func:`to_xyzw`. scipy's ``Rotation`` is scalar-last.

@@ -1,7 +1,7 @@
-"""Every topic and service name and QoS of the package, in one place (SPEC §3).
+"""Every topic and service name and QoS of the package, in one place (docs/design.md §3.2).
 
 Names are relative, so a namespace (``-r __ns:=/robot1`` or a launch ``namespace``) moves the whole stack;
-without one they resolve to the absolute names of the SPEC (``coupled_ds/twist`` → ``/coupled_ds/twist``).
+without one they resolve to the absolute names of docs/design.md §3.2 (``coupled_ds/twist`` → ``/coupled_ds/twist``).
 ``~/…`` names are private to the node.
 """
 

@@ -1,4 +1,4 @@
-"""``target_node``: Vicon bottle pose → grasp pose and its twist in the robot base frame (SPEC §2.8, §3, §4).
+"""``target_node``: Vicon bottle pose → grasp pose and its twist in the robot base frame (docs/design.md §2.8, §3, §4).
 
 A thin adapter around :class:`~coupled_ds_ros.control.target_monitor.TargetMonitor` (validation, occlusion,
 outlier gate, calibration ``T_bG = T_bW T_WO T_OG``, twist estimate, staleness): the subscription hands each

@@ -31,7 +31,7 @@ its version in :data:`coupled_ds_ros.control.target_tracker.VICON_BRIDGES`):
                keep-last 10, metres (SDK millimetres / 1000), ``header.frame_id`` = its ``world_frame`` (default
                ``map``: ``tf2::doTransform`` copies the static map→vicon transform's header), stamp = node
                clock ``now()``. The ``Occluded`` flag is never read: an occluded segment is still published,
-               translation exactly ``(0, 0, 0)``, rotation the identity (SPEC §4).
+               translation exactly ``(0, 0, 0)``, rotation the identity (docs/design.md §5.4).
 ``dasc``       dasc-lab ``ros2-vicon-bridge`` 0.0.1 (commit 893aba0), ``src/vicon_bridge.cpp``:
                ``geometry_msgs/TransformStamped`` on ``vicon/<subject>/<segment>`` (``child_frame_id`` the
                same name) and the same as ``PoseStamped`` on ``vicon/<subject>/<segment>/pose``; reliable,

@@ -1,6 +1,6 @@
 """How good is a fitted DS: reproduction, convergence from random starts, per-tick time.
 
-Metrics (SPEC §5): position errors in m (time-aligned and DTW), orientation errors as the full
+Metrics (docs/design.md §6.3): position errors in m (time-aligned and DTW), orientation errors as the full
 rotation angle θ in rad, convergence rate from random starts, wall times in s or µs. All poses are
 in the grasp frame G of the demonstration (space B).
 """

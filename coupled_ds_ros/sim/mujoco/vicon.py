@@ -1,6 +1,6 @@
 """What a Vicon bridge reports about the bottle in the physics scene (no ROS here).
 
-Modelled on OPT4SMART's ros2-vicon-receiver (the bridge SPEC §4 names): one ``PoseStamped`` per frame on
+Modelled on OPT4SMART's ros2-vicon-receiver (the first bridge of docs/design.md §5.4): one ``PoseStamped`` per frame on
 ``vicon/<subject>/<segment>`` (so ``/vicon/bottle/bottle``), ``header.frame_id`` its ``world_frame``
 parameter (default ``map``), ``header.stamp`` the node clock when the frame is read, translation in m,
 rotation ``x, y, z, w``. It does **not** check the SDK's occlusion flag: when the segment is not tracked
