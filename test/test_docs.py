@@ -38,8 +38,8 @@ _ISSUE = "iss" + "ue"
 #: numbers in their usual spellings (any case).
 FORBIDDEN: tuple[re.Pattern[str], ...] = (
     re.compile(r"\b" + _SPEC + r"\b"),
-    re.compile(r"\b" + _ISSUE + r"s?\s*#?\s*\d+", re.IGNORECASE),  # "issue 14", "issues 9/13", "issue #5"
-    re.compile(r"\(" + _ISSUE + r"\b", re.IGNORECASE),  # "(issue 12)", "(issue: ...)"
+    re.compile(r"\b" + _ISSUE + r"s?\s*#?\s*\d+", re.IGNORECASE),  # a number, a list of them, or #number
+    re.compile(r"\(" + _ISSUE + r"\b", re.IGNORECASE),  # a parenthesised reference
     re.compile(r"\bgithub\s+" + _ISSUE, re.IGNORECASE),
 )
 #: "docs/design.md §2.2, 2.4–2.7" / "docs/design.md §2.6, §2.8": the run of section numbers after the name.
