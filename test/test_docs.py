@@ -32,15 +32,15 @@ PENDING_CLEANUP: frozenset[str] = frozenset({
     "coupled_ds_ros/sim/mujoco/trial.py",
 })  # fmt: skip
 
-_SPEC = "SP" + "EC"
-_ISSUE = "iss" + "ue"
+_SPEC_NAME = "SP" + "EC"
+_ISSUE_WORD = "iss" + "ue"
 #: citation patterns: the spec by name (upper case: ``spec`` is an ordinary variable name), and issue
 #: numbers in their usual spellings (any case).
 FORBIDDEN: tuple[re.Pattern[str], ...] = (
-    re.compile(r"\b" + _SPEC + r"\b"),
-    re.compile(r"\b" + _ISSUE + r"s?\s*#?\s*\d+", re.IGNORECASE),  # a number, a list of them, or #number
-    re.compile(r"\(" + _ISSUE + r"\b", re.IGNORECASE),  # a parenthesised reference
-    re.compile(r"\bgithub\s+" + _ISSUE, re.IGNORECASE),
+    re.compile(r"\b" + _SPEC_NAME + r"\b"),
+    re.compile(r"\b" + _ISSUE_WORD + r"s?\s*#?\s*\d+", re.IGNORECASE),  # a number, a list of them, or #number
+    re.compile(r"\(" + _ISSUE_WORD + r"\b", re.IGNORECASE),  # a parenthesised reference
+    re.compile(r"\bgithub\s+" + _ISSUE_WORD, re.IGNORECASE),
 )
 #: "docs/design.md §2.2, 2.4–2.7" / "docs/design.md §2.6, §2.8": the run of section numbers after the name.
 CITATION = re.compile(re.escape(DESIGN_NAME) + r"\s*(§[0-9.,–\- §]*)")
@@ -91,8 +91,9 @@ def _cited_sections(text: str) -> list[str]:
 
 
 def test_the_citation_patterns_catch_the_usual_spellings_and_spare_ordinary_words():
-    caught = [f"{_SPEC} §2.6", f"{_SPEC}.md", f"the {_SPEC}'s range", f"{_ISSUE} 14", f"({_ISSUE} 12)",
-              f"{_ISSUE}s 9/13", f"GitHub {_ISSUE} 5", f"{_ISSUE.capitalize()} 15 §1", f"{_ISSUE} #3"]
+    s, i = _SPEC_NAME, _ISSUE_WORD
+    caught = [f"{s} §2.6", f"{s}.md", f"the {s}'s range", f"{i} 14", f"({i} 12)", f"{i}s 9/13", f"GitHub {i} 5",
+              f"{i.capitalize()} 15 §1", f"{i} #3"]
     spared = ["r.spec['push']", "for spec in specs", "the issue's wording", "an issue reported upstream"]
     assert [s for s in caught if not any(p.search(s) for p in FORBIDDEN)] == []
     assert [s for s in spared if any(p.search(s) for p in FORBIDDEN)] == []
