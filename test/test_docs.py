@@ -23,15 +23,6 @@ CHECKOUT = Path(__file__).resolve().parent.parent
 DESIGN = CHECKOUT / "docs" / "design.md"
 DESIGN_NAME = "docs/design" + ".md"
 
-# TEMPORARY allow-list: files being rewritten on another branch, whose citations are removed there. The
-# citation rule skips them; empty this set once they are clean (the goal is an empty allow-list).
-PENDING_CLEANUP: frozenset[str] = frozenset({
-    "coupled_ds_ros/ros/grasp_controller.py",
-    "benchmarks/tick_cost.py",
-    "test/test_grasp_controller_tick.py",
-    "coupled_ds_ros/sim/mujoco/trial.py",
-})  # fmt: skip
-
 _SPEC_NAME = "SP" + "EC"
 _ISSUE_WORD = "iss" + "ue"
 #: citation patterns: the spec by name (upper case: ``spec`` is an ordinary variable name), and issue
@@ -106,17 +97,12 @@ def test_the_citation_parser_reads_lists_and_ranges_of_sections():
 
 def test_no_tracked_file_cites_the_background_spec_or_an_issue_number(tracked):
     offenders = {
-        name: _forbidden_hits(text) for name, text in tracked.items() if name not in PENDING_CLEANUP
+        name: _forbidden_hits(text) for name, text in tracked.items()
     }
     offenders = {name: hits for name, hits in offenders.items() if hits}
     assert offenders == {}, "cite docs/design.md or the paper, or give the reason in words:\n" + "\n".join(
         f"{name}:{n}: {line}" for name, hits in sorted(offenders.items()) for n, line in hits
     )
-
-
-def test_every_pending_cleanup_entry_is_a_tracked_file(tracked):
-    """A misspelt or deleted entry would exempt nothing and hide that the list is due to be emptied."""
-    assert sorted(PENDING_CLEANUP - tracked.keys()) == []
 
 
 def test_every_cited_design_section_exists(tracked):
