@@ -28,9 +28,20 @@ Per :meth:`IkSupervisor.step`:
    (:class:`~coupled_ds_ros.core.kinematics.DlsIkController`: speed and acceleration limits, one factor each).
 
 **Stops.** Every stop ramps the joint velocity down with one factor within the acceleration limit, or
-faster if needed to end within ``max_stop_time_s`` (a category-2 style stop), except where the cause
-itself makes moving on dangerous or pointless: an internal error or a non-finite result (FAULT), and
-HOLD (the arm is not moving anyway; its controller must not find a stale speed when it resumes).
+faster if needed to end within ``max_stop_time_s`` (a category-2 style stop): stale or refused inputs, a
+second source, a grasp, the gripper failing (FAULT), the workspace, shutdown (:meth:`begin_shutdown`).
+The ramp is a function of the time since the stop began (``q̇(t) = q̇₀ · max(0, 1 − a·(t − t₀)/max|q̇₀|)``,
+``a = max(joint_accel_limit_rad_s2, max|q̇₀| / max_stop_time_s)``), so it ends within ``max_stop_time_s``
+of the clock however late the ticks come. Zeros at once only where the command itself cannot be trusted:
+an internal error or a non-finite IK result (FAULT), and HOLD (the arm is not moving anyway; its
+controller must not find a stale speed when it resumes).
+
+**Time.** Everything that depends on the rate uses the time measured since the last :meth:`step` (the
+``now_s`` the caller passes), not ``1 / rate_hz``: the acceleration limit, the position-mode integration,
+the HOLD probe, the stop ramp. A step later than ``TICK_GAP_PERIODS`` periods after the last one is a gap
+(the process was starved or stopped): the acceleration limiter then restarts from what the arm does now
+(its measured joint velocity), not from the command stored before the gap, and the elapsed time counted
+toward the acceleration step is capped at ``TICK_GAP_PERIODS`` periods.
 
 **Graph.** The node feeds every check of the ROS graph (:meth:`IkSupervisor.on_graph_check`): a second
 source on an input or another publisher on the command topic is FAULT with a ramped stop. A node that
@@ -132,6 +143,8 @@ _ZERO3 = np.zeros(3)
 #: none came for this long (s): a joint_state_publisher at 10 Hz or a replay interleaved with the arm's
 #: stream would otherwise stop and restart the arm at every conflicting message
 JOINT_STATE_CONFLICT_HOLD_S = 1.0
+#: a step later than this many control periods after the last one is a gap (module docstring, Time)
+TICK_GAP_PERIODS = 5.0
 
 
 class IkSupervisor:
@@ -202,6 +215,11 @@ class IkSupervisor:
         self.state = State.WAITING_FOR_TARGET
         self.reason = ""
         self.last_qdot_model = np.zeros(kinematics.nv)
+        self._prev_step_s: float | None = None  # the clock of the last step (s)
+        self._dt_s = 1.0 / self.config.rate_hz  # this step's elapsed time (s), clamped: see dt_s
+        self._stop: tuple[float, np.ndarray, float, float] | None = None  # ramp: (t0 s, q̇0, peak, decel)
+        self._ramped = False  # this step's command came from the stop ramp
+        self._shutting_down = False
 
     @property
     def phase(self) -> str | None:
@@ -308,18 +326,47 @@ class IkSupervisor:
 
     @property
     def dt_s(self) -> float:
-        return 1.0 / self.config.rate_hz
+        """The time since the previous step (s; one period at the first), clamped to
+        [0, ``TICK_GAP_PERIODS`` periods]: what the acceleration limit and the integration use."""
+        return self._dt_s
+
+    def _clock_step(self, now_s: float) -> None:
+        """Measure this step's elapsed time; after a gap, restart the limiter from the arm's velocity."""
+        period = 1.0 / self.config.rate_hz
+        gap = TICK_GAP_PERIODS * period
+        elapsed = period if self._prev_step_s is None else now_s - self._prev_step_s
+        self._dt_s = min(max(elapsed, 0.0), gap)
+        self._prev_step_s = now_s
+        measured = self.joints.velocity_rad_s
+        if (elapsed > gap and self.joints.complete and self.joints.fresh(now_s, self.config.command_timeout_s)
+                and math.isfinite(float(measured @ measured))):  # else the stored command is all there is
+            self.controller.qdot_prev_rad_s = measured.copy()
+            self._stop = None  # a stop in progress goes on from what the arm does now
+
+    def begin_shutdown(self) -> None:
+        """From now on every :meth:`step` ramps the arm to rest (then holds it): the node's shutdown."""
+        self._shutting_down = True
+
+    @property
+    def at_rest(self) -> bool:
+        """The last command was zero velocity (the stop ramp, if any, has ended)."""
+        return not self.last_qdot_model.any()
 
     def step(self, now_s: float) -> IkOutput:
         """This cycle's command for the inputs held at ``now_s`` (s, the caller's clock)."""
+        self._clock_step(now_s)
+        self._ramped = False
         try:
             state, reason, qdot = self._decide(now_s)
-        except Exception as exc:  # never leave the last (moving) command standing
+        except Exception as exc:  # the state cannot be trusted: zeros at once
             self._phase, self._phase_reason = _Phase.FAULT, f"internal error: {type(exc).__name__}: {exc}"
             state, reason, qdot = State.FAULT, self._phase_reason, None
+        if not self._ramped:
+            self._stop = None
         if qdot is None or not math.isfinite(float(qdot @ qdot)):
             qdot = np.zeros(self.kinematics.nv)
             self.controller.reset()
+            self._stop = None
         self.last_qdot_model = qdot
         self.state, self.reason = state, reason
         return IkOutput(self._command(qdot), state, reason)
@@ -341,8 +388,10 @@ class IkSupervisor:
         self._now_s = now_s
         self.gripper.tick(now_s)
         self._poll_gripper()
-        if self._phase == _Phase.FAULT:
-            return State.FAULT, self._phase_reason, None
+        if self._shutting_down:
+            return self.state, "shutting down: stopping the arm", self._ramp_down()
+        if self._phase == _Phase.FAULT:  # a gripper fault or the last missed grasp: the command is sound
+            return State.FAULT, self._phase_reason, self._ramp_down()
         if self._phase == _Phase.GRASPED:  # holding the bottle still: stale inputs change nothing
             return State.GRASPED, self._phase_reason, self._ramp_down()
         if self.source_fault:
@@ -429,13 +478,17 @@ class IkSupervisor:
         return qdot
 
     def _ramp_down(self) -> np.ndarray:
-        """One cycle of a controlled stop: the last command scaled toward zero by one factor."""
-        prev = self.controller.qdot_prev_rad_s
-        peak = float(np.abs(prev).max())
-        if peak == 0.0:
-            return prev.copy()
-        decel = max(self.controller.config.joint_accel_limit_rad_s2, peak / self.config.max_stop_time_s)
-        qdot = prev * max(0.0, 1.0 - decel * self.dt_s / peak)
+        """This step's command of a controlled stop (module docstring, Stops): the command at the stop's start
+        scaled toward zero by one factor, as a function of the time since then."""
+        now = self._now_s
+        if self._stop is None:
+            v0 = self.controller.qdot_prev_rad_s.copy()
+            peak = float(np.abs(v0).max())
+            decel = max(self.controller.config.joint_accel_limit_rad_s2, peak / self.config.max_stop_time_s)
+            self._stop = (now - self._dt_s, v0, peak, decel)  # v0 was commanded (or measured) dt ago
+        t0, v0, peak, decel = self._stop
+        self._ramped = True
+        qdot = v0 * max(0.0, 1.0 - decel * (now - t0) / peak) if peak > 0.0 else v0.copy()
         self.controller.qdot_prev_rad_s = qdot
         return qdot.copy()
 

@@ -1,10 +1,11 @@
 """The joint command publisher of ``ik_node`` and ``grasp_controller``: one publish rule, one shutdown stop.
 
-The UR forward controllers apply the last command they got until the next one (docs/design.md §5): the
+The UR forward controllers apply the last command they got until the next one (docs/design.md §5.2): the
 velocity controller keeps moving the arm, the position controller holds it. So a command with a non-finite
 value (the position interface before the arm's position is known) is not published at all, and at shutdown
-the stop command goes out several times (velocity: zeros; position: the last position commanded) while the
-context is still valid.
+(:meth:`CommandOutput.ramp_to_rest`, while the context is still valid) the supervisor's stop ramp is
+published until the arm is at rest, within the acceleration limit and ``max_stop_time_s`` of the clock,
+then the final command several times (velocity: zeros; position: the position it ends at).
 """
 
 from __future__ import annotations
@@ -12,11 +13,13 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable
 
 import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
+from coupled_ds_ros.control.ik_supervisor import IkSupervisor
 from coupled_ds_ros.ros import interfaces as io
 
 #: how often, and how far apart (s), the stop command is repeated at shutdown (one may be lost)
@@ -50,6 +53,22 @@ class CommandOutput:
         self._msg.data = command.tolist()
         self._pub.publish(self._msg)
         return True
+
+    def ramp_to_rest(self, supervisor: IkSupervisor, now_s: Callable[[], float], period_s: float) -> None:
+        """Shutdown: the supervisor's stop ramp (:meth:`IkSupervisor.begin_shutdown`), one command every
+        ``period_s`` (s), the ramp evaluated on ``now_s`` (the node's clock, s), until the arm is at rest or
+        ``max_stop_time_s`` plus a few periods of wall time have passed, then :meth:`publish_stop`."""
+        supervisor.begin_shutdown()
+        wall_deadline_s = time.monotonic() + supervisor.config.max_stop_time_s + 5.0 * period_s  # whatever now_s does
+        try:
+            while True:
+                self.publish(supervisor.step(now_s()).command)
+                if supervisor.at_rest or time.monotonic() > wall_deadline_s:
+                    break
+                time.sleep(period_s)
+        except Exception as exc:  # the context went away under the ramp: say so, send what still goes out
+            print(f"{self._node_name}: the stop ramp was cut short at shutdown: {exc}", file=sys.stderr)
+        self.publish_stop()
 
     def publish_stop(self) -> None:
         """The stop command, :data:`STOP_REPEATS` times: zeros (velocity) or the last position (position)."""

@@ -177,12 +177,12 @@ class IkNode(Node):
         return response
 
     def on_shutdown(self) -> None:
-        """Publish the stop command (see :meth:`CommandOutput.publish_stop`) and release the gripper."""
+        """Ramp the arm to rest (:meth:`CommandOutput.ramp_to_rest`) and release the gripper."""
         if self._shut_down:
             return
         self._shut_down = True
         self._timer.cancel()
-        self.command.publish_stop()
+        self.command.ramp_to_rest(self.supervisor, self._now_s, 1.0 / self.params["rate_hz"])
         self.supervisor.shutdown()
 
     def destroy_node(self) -> None:
