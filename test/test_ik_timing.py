@@ -215,7 +215,19 @@ def test_the_nodes_shutdown_publishes_the_ramp_on_the_clock_then_zeros(kin):
     sent = node.sent
     assert np.abs(sent[1][1]).max() > 0.0  # not a step to zero (the pairwise bound below says by how much)
     assert all(not c.any() for _, c in sent[-STOP_REPEATS:])
-    ramp_end = next(t for t, c in sent if not c.any())
-    assert ramp_end - t_last <= STOP_S + 10 * PERIOD  # a loaded machine's sleeps may run late
+    assert all(not c.any() for t, c in sent if t > t_last + STOP_S + 1e-3)  # nothing moves after the stop time
     for (t0, c0), (t1, c1) in itertools.pairwise(sent):  # send times lag the ramp's clock reads by µs: 0.5 ms slack
         assert float(np.abs(c1 - c0).max()) <= ACCEL * (t1 - t0 + 5e-4)
+
+
+def test_before_the_first_twist_the_supervisor_waits_it_does_not_call_the_twist_old(kin):
+    rig = Rig(kin)
+    rig.twist = None
+    rig.sup.on_target(T0, FRAME, np.array([0.4, 0.1, 0.3]), np.array([1.0, 0.0, 0.0, 0.0]))
+    rig.run([PERIOD] * 100)
+    assert rig.log[-1][2] is State.WAITING_FOR_TARGET and rig.sup.reason == "no twist received yet"
+    rig.twist = TWIST
+    rig.run([PERIOD] * 10)
+    rig.twist = None
+    rig.run([PERIOD] * 100)  # now a twist came and went: stale
+    assert rig.log[-1][2] is State.STALE_INPUT and "twist older than" in rig.sup.reason

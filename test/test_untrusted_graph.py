@@ -51,10 +51,28 @@ def test_graph_guard_checks_the_graph_on_the_first_message_after_a_new_writer_ma
     guard._matched = {"/coupled_ds/twist": 1}
     calls = []
     guard.check = lambda: calls.append(1) or ""
+    guard.reason = ""
     sub = _FakeSub("/coupled_ds/twist", 1)
-    guard.on_message(sub)
-    assert calls == []  # one writer: no graph query per message
+    assert guard.on_message(sub)  # one writer: handed on, no graph query per message
+    assert calls == []
     sub.matched = 2
     guard.on_message(sub)
     guard.on_message(sub)
     assert calls == [1]  # checked once when the second writer matched, not at every message
+
+
+def test_the_message_that_reveals_a_second_writer_is_not_handed_on():
+    from coupled_ds_ros.ros.graph_guard import GraphGuard
+
+    guard = GraphGuard.__new__(GraphGuard)
+    guard._matched = {"/coupled_ds/twist": 1}
+    guard.reason = ""
+
+    def check() -> str:
+        guard.reason = "2 publishers on /coupled_ds/twist: /ds_node, /ds_node"
+        return guard.reason
+
+    guard.check = check
+    sub = _FakeSub("/coupled_ds/twist", 2)
+    assert not guard.on_message(sub)  # the intruder's first message is dropped
+    assert not guard.on_message(sub)  # and every one while the second source is known

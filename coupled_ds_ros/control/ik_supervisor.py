@@ -435,8 +435,9 @@ class IkSupervisor:
 
         if not is_fresh(self._twist_rx_s, now_s, c.command_timeout_s):
             self._clean_since_s = None
-            if self._target_rx_s is None and not self._twist_seen:
-                return State.WAITING_FOR_TARGET, "no twist or target received yet", self._ramp_down()
+            if not self._twist_seen:  # not stale: nothing came yet (the DS starts after the target)
+                what = "no twist or target received yet" if self._target_rx_s is None else "no twist received yet"
+                return State.WAITING_FOR_TARGET, what, self._ramp_down()
             return State.STALE_INPUT, f"twist older than {c.command_timeout_s} s", self._ramp_down()
         if self._clean_since_s is None:
             self._clean_since_s = now_s

@@ -56,10 +56,12 @@ class CommandOutput:
 
     def ramp_to_rest(self, supervisor: IkSupervisor, now_s: Callable[[], float], period_s: float) -> None:
         """Shutdown: the supervisor's stop ramp (:meth:`IkSupervisor.begin_shutdown`), one command every
-        ``period_s`` (s), the ramp evaluated on ``now_s`` (the node's clock, s), until the arm is at rest or
-        ``max_stop_time_s`` plus a few periods of wall time have passed, then :meth:`publish_stop`."""
+        ``period_s`` (s), the ramp evaluated on ``now_s`` (the node's clock, s), until the arm is at rest (at
+        most ``max_stop_time_s`` of that clock; a wall-time backstop of twice that plus 50 periods if the clock
+        does not advance), then :meth:`publish_stop`."""
         supervisor.begin_shutdown()
-        wall_deadline_s = time.monotonic() + supervisor.config.max_stop_time_s + 5.0 * period_s  # whatever now_s does
+        # a backstop for a clock that does not advance (the ramp ends on now_s at max_stop_time_s)
+        wall_deadline_s = time.monotonic() + 2.0 * supervisor.config.max_stop_time_s + 50.0 * period_s
         try:
             while True:
                 self.publish(supervisor.step(now_s()).command)

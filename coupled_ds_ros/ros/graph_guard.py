@@ -9,8 +9,10 @@ expected source (e.g. ``/rosbag2_player`` when replaying a bag on purpose).
 Between two checks, every message on a guarded input first asks its subscription how many writers it
 is matched with (``Subscription.get_publisher_count()``, under a microsecond): when that rose since the
 last check, the graph is checked at once. A second publisher is matched before its first message can
-arrive, so it is refused on its first message or the next one, not up to a period later (a spoofed
-2.9 m/s twist moved the TCP 15.6 mm during the 0.54 s a timer-only check took to see it). Outputs
+arrive, so it is refused on its first message, not up to a period later (a spoofed 2.9 m/s twist moved
+the TCP 15.6 mm during the 0.54 s a timer-only check took to see it), and while a second source is known
+no message of that input is handed on (the first foreign message included). Writers are counted, not node
+names: a second node that has the same name as the first is a second source too. Outputs
 cannot be watched that way (writers do not match writers): their publisher count is polled every
 :data:`OUTPUT_POLL_S` (``count_publishers``, a few microseconds), and a second one triggers the check.
 
@@ -90,18 +92,21 @@ class GraphGuard:
             sub._graph_guard_inner = inner
 
             def callback(msg: object, sub: object = sub, inner: Callable[[object], None] = inner) -> None:
-                self.on_message(sub)
-                inner(msg)
+                if self.on_message(sub):
+                    inner(msg)
 
             sub.callback = callback
 
-    def on_message(self, subscription: object) -> None:
-        """A message arrived on a guarded input: check the graph now if more writers are matched than before."""
+    def on_message(self, subscription: object) -> bool:
+        """A message arrived on a guarded input: check the graph now if more writers are matched than before.
+        Whether to hand the message on: not while a second source is known (the message that revealed it may
+        be the intruder's own)."""
         topic = subscription.topic_name
         n = subscription.get_publisher_count()
         if n > self._matched.get(topic, 1):
             self.check()
             self._matched[topic] = n
+        return not self.reason
 
     def _unnamed_writers(self, publishers: dict[str, list[str]]) -> dict[str, int]:
         """Writers matched by this node's subscriptions beyond the publishers the graph names, per input."""
