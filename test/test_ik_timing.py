@@ -231,3 +231,22 @@ def test_before_the_first_twist_the_supervisor_waits_it_does_not_call_the_twist_
     rig.twist = None
     rig.run([PERIOD] * 100)  # now a twist came and went: stale
     assert rig.log[-1][2] is State.STALE_INPUT and "twist older than" in rig.sup.reason
+
+
+def test_after_a_stall_a_pushed_arm_is_not_commanded_its_push_velocity(kin):
+    rig = Rig(kin)
+    speed = rig.cruise()
+    rig.q = rig.q + np.array([0.3, -0.3, 0.2, 0.0, 0.0, 0.0])  # a push: 0.3 rad in one joint-state period
+    rig.tick(0.2)  # seen after a 200 ms stall: a measured 1.5 rad/s the arm was not commanded
+    assert float(np.abs(rig.log[-1][1]).max()) <= speed + ACCEL * TICK_GAP_PERIODS * PERIOD + 1e-9
+
+
+def test_after_a_stall_a_finished_stop_stays_at_rest_whatever_the_joint_states_say(kin):
+    rig = Rig(kin)
+    rig.cruise()
+    rig.twist = None
+    rig.run([PERIOD] * 250)  # stale, ramped to rest
+    assert not rig.log[-1][1].any()
+    rig.q = rig.q + 0.05  # the joint states say the arm moves (coasting, a push)
+    rig.tick(0.2)
+    assert not rig.log[-1][1].any()

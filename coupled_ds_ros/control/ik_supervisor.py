@@ -40,8 +40,9 @@ controller must not find a stale speed when it resumes).
 ``now_s`` the caller passes), not ``1 / rate_hz``: the acceleration limit, the position-mode integration,
 the HOLD probe, the stop ramp. A step later than ``TICK_GAP_PERIODS`` periods after the last one is a gap
 (the process was starved or stopped): the acceleration limiter then restarts from what the arm does now
-(its measured joint velocity), not from the command stored before the gap, and the elapsed time counted
-toward the acceleration step is capped at ``TICK_GAP_PERIODS`` periods.
+(its measured joint velocity, joint by joint never above the command stored before the gap nor of the
+other sign: a push or a noisy estimate must not become a command), and the elapsed time counted toward
+the acceleration step is capped at ``TICK_GAP_PERIODS`` periods.
 
 **Graph.** The node feeds every check of the ROS graph (:meth:`IkSupervisor.on_graph_check`): a second
 source on an input or another publisher on the command topic is FAULT with a ramped stop. A node that
@@ -340,7 +341,12 @@ class IkSupervisor:
         measured = self.joints.velocity_rad_s
         if (elapsed > gap and self.joints.complete and self.joints.fresh(now_s, self.config.command_timeout_s)
                 and math.isfinite(float(measured @ measured))):  # else the stored command is all there is
-            self.controller.qdot_prev_rad_s = measured.copy()
+            # Joint by joint the smaller of the two, and nothing where they disagree in sign: a gap must
+            # not turn a push or a noisy estimate into a command (nor a stop into motion).
+            stored = self.controller.qdot_prev_rad_s
+            agree = np.sign(measured) == np.sign(stored)
+            self.controller.qdot_prev_rad_s = np.where(agree, np.sign(stored) * np.minimum(np.abs(stored),
+                                                                                          np.abs(measured)), 0.0)
             self._stop = None  # a stop in progress goes on from what the arm does now
 
     def begin_shutdown(self) -> None:
@@ -388,8 +394,8 @@ class IkSupervisor:
         self._now_s = now_s
         self.gripper.tick(now_s)
         self._poll_gripper()
-        if self._shutting_down:
-            return self.state, "shutting down: stopping the arm", self._ramp_down()
+        if self._shutting_down:  # the state and its reason stay what they were: the last thing that happened
+            return self.state, self.reason, self._ramp_down()
         if self._phase == _Phase.FAULT:  # a gripper fault or the last missed grasp: the command is sound
             return State.FAULT, self._phase_reason, self._ramp_down()
         if self._phase == _Phase.GRASPED:  # holding the bottle still: stale inputs change nothing
