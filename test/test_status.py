@@ -81,7 +81,7 @@ def test_diagnostics_carry_state_reason_level_and_the_node_values_once_a_second(
     st = mine()[0]
     kv = {k.key: k.value for k in st.values}
     assert st.level == DiagnosticStatus.WARN
-    assert st.hardware_id == "coupled_ds"
+    assert st.hardware_id == "robot7/coupled_ds"  # the robot of a namespaced stack, not every robot's name
     assert st.message == "target 0.30 s old (timeout 0.25 s)"
     assert kv["state"] == "STALE_INPUT" and kv["reason"] == st.message
     assert kv["missed_cycles"] == "3" and kv["target_age_s"] == "0.25" and kv["rate_hz"] == "500"

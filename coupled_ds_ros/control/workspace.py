@@ -48,10 +48,15 @@ class Workspace:
     link_margin_m: float = 0.03
 
     def __post_init__(self) -> None:
-        if not (self.x_min_m < self.x_max_m and self.y_min_m < self.y_max_m and self.table_z_m < self.z_max_m):
-            raise ValueError(f"empty workspace box: {self}")
-        if not (self.reach_m > 0.0 and self.margin_m > 0.0 and self.link_margin_m > 0.0):
-            raise ValueError("reach_m, margin_m and link_margin_m must be > 0")
+        empty = [f"{axis}: min {lo} m ≥ max {hi} m" for axis, lo, hi in (
+            ("x", self.x_min_m, self.x_max_m), ("y", self.y_min_m, self.y_max_m), ("z", self.table_z_m, self.z_max_m))
+            if not lo < hi]  # fmt: skip
+        if empty:
+            raise ValueError(f"empty workspace box ({'; '.join(empty)})")
+        bad = [f"{n} = {v}" for n, v in (("reach_m", self.reach_m), ("margin_m", self.margin_m),
+                                          ("link_margin_m", self.link_margin_m)) if not v > 0.0]
+        if bad:
+            raise ValueError(f"{', '.join(bad)}: must be > 0 m")
         if not 0.0 <= self.base_radius_m < self.reach_m:
             raise ValueError(f"base_radius_m must be in [0, reach_m), got {self.base_radius_m} m")
 

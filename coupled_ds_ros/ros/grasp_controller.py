@@ -200,7 +200,6 @@ class GraspController(Node):
                                    lambda: make_gripper_backend(self, iv, self._publish_gripper))
         if _changed_in(changed, "target"):
             tgp.reconfigure_monitor(self.target, tv)
-        self.get_logger().info(f"parameters changed: {sorted(changed)}")
 
     # -------------------------------------------------------------------------------- tick
 

@@ -119,7 +119,6 @@ class IkNode(Node):
         if "rate_hz" in changed:
             self.destroy_timer(self._timer)
             self._timer = control_timer(self, 1.0 / p["rate_hz"], self._tick)
-        self.get_logger().info(f"parameters changed: {sorted(changed)}")
 
     # ------------------------------------------------------------------------------ inputs
 

@@ -149,13 +149,24 @@ class DeclaredParams:
         return SetParametersResult(successful=True)
 
     def _post_set(self, params: list[Any]) -> None:
-        changed = set()
+        changed, lines = set(), []
         for p in params:
             if p.name in self._specs:
-                self.values[p.name] = _plain(p.value)
+                old, new = self.values[p.name], _plain(p.value)
+                self.values[p.name] = new
                 changed.add(p.name)
+                unit = f" {self._specs[p.name].unit}" if self._specs[p.name].unit else ""
+                lines.append(f"{p.name} {_short(old)} → {_short(new)}{unit}")
+        if changed:
+            self._node.get_logger().info(f"parameters changed: {', '.join(sorted(lines))}")
         if changed and self._on_change is not None:
             self._on_change(changed)
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """A value as a log shows it: repr, cut at ``limit`` characters (a robot_description is long)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}… ({len(text)} characters)"
 
 
 def _plain(value: Any) -> Any:

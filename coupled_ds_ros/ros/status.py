@@ -35,12 +35,20 @@ def status_qos() -> QoSProfile:
     )  # fmt: skip
 
 
+def robot_hardware_id(node: Node, hardware_id: str) -> str:
+    """``hardware_id`` qualified by the node's namespace (``robot1/ur5e``): two robots of one launch, each
+    under its namespace, are two pieces of hardware on ``/diagnostics``."""
+    ns = node.get_namespace().strip("/")
+    return f"{ns}/{hardware_id}" if ns and hardware_id else hardware_id
+
+
 class StatusReporter:
     """The state of one node on ``~/status`` (on change) and ``/diagnostics`` (1 Hz).
 
     Args:
         node: the node.
-        hardware_id: ``DiagnosticStatus.hardware_id`` (e.g. ``"ur5e"``, ``"vicon"``).
+        hardware_id: ``DiagnosticStatus.hardware_id`` (e.g. ``"ur5e"``, ``"vicon"``), qualified by the node's
+            namespace (:func:`robot_hardware_id`).
         values: called once a second for the diagnostics key-values (rates, missed cycles, input ages).
         initial: the state published at once (a late subscriber sees it before the first change), or None.
         log: log each change ("A → B: reason") at info, warning (STALE_INPUT) or error (FAULT) level.
@@ -60,7 +68,7 @@ class StatusReporter:
         self._node = node
         self._log = log
         self._pub = node.create_publisher(String, topic, status_qos())
-        self.diagnostics = DiagnosticsPublisher(node, hardware_id, values)
+        self.diagnostics = DiagnosticsPublisher(node, robot_hardware_id(node, hardware_id), values)
         self.state: str | None = None
         self.reason = ""
         self.changes = 0

@@ -188,7 +188,6 @@ class TargetNode(Node):
         self.sources = GraphGuard(self, (io.VICON_TOPIC,), (io.TARGET_TOPIC, io.TARGET_TWIST_TOPIC),
                                   p["allowed_extra_publishers"], p["source_check_period_s"],
                                   lambda reason: setattr(self.monitor, "source_fault", reason))
-        self.get_logger().info(f"parameters changed: {', '.join(sorted(names))}")
 
     def on_shutdown(self) -> None:
         """Called by :func:`spin_until_shutdown` while the context is valid: the target stops moving."""
