@@ -4,7 +4,8 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.coupled_ds_ros-setup
 
-# Keep DDS on loopback, on our own domain, and logs inside the checkout.
+# Keep DDS on loopback, on our own domain, and logs inside the checkout. setup.bash gives a shell the same
+# environment (`source setup.bash`; test/test_environment.py compares the two with `make env`).
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
@@ -18,7 +19,10 @@ DEMO_OUT ?= out/demo
 BENCH_ARGS ?=
 FAULT_ARGS ?=
 
-.PHONY: setup demo test lint bench faults grasp-bench clean
+ENV_VARS := AMENT_PREFIX_PATH RMW_IMPLEMENTATION ROS_AUTOMATIC_DISCOVERY_RANGE ROS_DOMAIN_ID ROS_HOME ROS_LOG_DIR \
+	MPLBACKEND NUMBA_CACHE_DIR
+
+.PHONY: setup demo test lint bench faults grasp-bench clean env
 
 setup: $(STAMP)
 
@@ -63,6 +67,10 @@ faults: $(STAMP)
 # Grasp success in contact physics (MuJoCo), 100 randomised trials in lock-step; writes docs/grasping.md.
 grasp-bench: $(STAMP)
 	$(PY) benchmarks/grasp_bench.py $(GRASP_BENCH_ARGS)
+
+# The environment every target runs in (what `source setup.bash` gives a shell), one KEY=value a line.
+env:
+	@for v in $(ENV_VARS); do echo "$$v=$${!v}"; done
 
 clean:
 	rm -rf build install log out .ros .cache .pytest_cache
