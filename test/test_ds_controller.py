@@ -133,7 +133,7 @@ def test_bad_poses_are_refused_and_the_last_good_target_is_kept(ctrl, p, q):
 
 def test_an_evaluation_error_is_a_fault_with_zeros_and_the_next_tick_recovers(ctrl):
     feed(ctrl, 0.0, P_G + 0.1, Q_G)
-    good = ctrl._evaluate
+    good = ctrl.evaluator
 
     class Broken:
         resets = 0
@@ -144,11 +144,11 @@ def test_an_evaluation_error_is_a_fault_with_zeros_and_the_next_tick_recovers(ct
         def reset(self):
             self.resets += 1
 
-    ctrl._evaluate = broken = Broken()
+    ctrl.evaluator = broken = Broken()
     out = ctrl.step(0.0)
     assert out.state is State.FAULT and "injected" in out.reason and not np.any(out.twist_base)
     assert broken.resets == 1  # the 180° side memory is forgotten after a failure
-    ctrl._evaluate = good
+    ctrl.evaluator = good
     assert ctrl.step(0.0).state is State.TRACKING
 
 

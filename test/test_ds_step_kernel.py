@@ -74,7 +74,7 @@ def test_the_180_degree_side_memory_and_convergence_agree(default_ds):
     for i in range(5):  # at the grasp pose
         states.add(_feed(pair, 11.0 + i * 0.002, p_G, q_G, np.zeros(3), np.zeros(3), p_G, q_G).state.value)
     assert "CONVERGED" in states
-    np.testing.assert_array_equal(pair[1]._evaluate._e_prev, pair[0]._evaluate._e_prev)
+    np.testing.assert_array_equal(pair[1].evaluator.error_prev, pair[0].evaluator.error_prev)
 
 
 def test_a_non_finite_ds_twist_is_a_fault_either_way(default_ds):
@@ -87,3 +87,22 @@ def test_a_non_finite_ds_twist_is_a_fault_either_way(default_ds):
         c._ee = (np.array([1e308, 1e308, 1e308]), q_G)
     out = _feed(pair, 1.0, p_G, q_G, np.zeros(3), np.zeros(3), np.array([1e308, 1e308, 1e308]), q_G)
     assert out.state.value == "FAULT"
+
+
+def test_the_evaluators_public_kernel_state_gives_its_own_twist_and_side_memory_bit_for_bit(default_ds):
+    from coupled_ds_ros.core import _kernels
+
+    called, driven = default_ds.evaluator(), default_ds.evaluator()
+    x = np.zeros(3)
+    for angle in np.linspace(np.pi - 0.2, np.pi + 0.2, 41):  # through the 180° flip, where the memory matters
+        q = quat.exp(np.array([0.0, 0.0, angle / 2.0]))
+        x[:] = (0.05, 0.02, -0.01)
+        twist = called(x, q).copy()
+        _kernels.ds_twist(x, q, *driven.kernel_args, driven.hysteresis_now, driven.error_prev, driven.twist_out,
+                          driven.error_out, driven.latent_position)  # fmt: skip
+        driven.commit()
+        np.testing.assert_array_equal(driven.twist_out, twist)
+        np.testing.assert_array_equal(driven.error_prev, called.error_prev)
+        assert driven.hysteresis_now == called.hysteresis_now > 0.0
+    driven.reset()
+    assert driven.hysteresis_now == -1.0

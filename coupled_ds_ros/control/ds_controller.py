@@ -90,12 +90,14 @@ class DsController:
     def __init__(self, ds: CoupledDS, config: DsConfig | None = None) -> None:
         self.ds = ds
         self.config = config or DsConfig()
-        self._evaluate = ds.evaluator()
+        #: the DS twist at a pose of the grasp frame (:class:`TwistEvaluator`, with the 180° side memory);
+        #: start-up checks time it (``ros.runtime.check_compiled_tick``)
+        self.evaluator = ds.evaluator()
         #: the frame maths around the DS kernel as one compiled call (False: the numpy path; tests compare)
         self.compiled = ds_step_kernel.HAVE_KERNEL
         self._twist_buf, self._rel_buf = np.zeros(6), np.zeros(7)
-        if self.compiled and type(self._evaluate) is TwistEvaluator:
-            ds_step_kernel.warm(self._evaluate._args)  # compiled or loaded from the cache now, not in a tick
+        if self.compiled and type(self.evaluator) is TwistEvaluator:
+            ds_step_kernel.warm(self.evaluator.kernel_args)  # compiled or loaded from the cache now, not in a tick
         self._target: _Pose | None = None
         self._target_rx_s: float | None = None
         self._target_twist = (np.zeros(3), np.zeros(3))
@@ -141,7 +143,7 @@ class DsController:
             if pose is None:
                 return reason
         if self._target is not None and not is_fresh(self._target_rx_s, now_s, self.config.target_timeout_s):
-            self._evaluate.reset()  # a target seen again after a gap: forget the 180° side memory
+            self.evaluator.reset()  # a target seen again after a gap: forget the 180° side memory
         self._target, self._target_rx_s = pose, now_s
         recent, window = self._recent, self._standoff_window_s
         if recent and now_s < recent[-1][0]:  # clock went back: start the window over
@@ -222,7 +224,7 @@ class DsController:
         try:
             out = self._step(now_s)
         except Exception as exc:  # one bad input must not kill the loop: zeros, and say why
-            self._evaluate.reset()
+            self.evaluator.reset()
             out = self._hold(State.FAULT, f"DS evaluation failed: {type(exc).__name__}: {exc}")
         self.state, self.reason = out.state, out.reason
         return out
@@ -240,11 +242,11 @@ class DsController:
         p_G, q_G = self._target
         p_E, q_E = self._ee
         standoff = self._standoff(now_s)
-        if self.compiled and type(self._evaluate) is TwistEvaluator:
+        if self.compiled and type(self.evaluator) is TwistEvaluator:
             return self._step_compiled(now_s, p_G, q_G, p_E, q_E, float(standoff))
         p_A = p_G - _standoff_offset(q_G, standoff) if standoff > 0.0 else p_G  # the attractor
         x_rel, q_rel = pose_in_grasp_frame(p_E, q_E, p_A, q_G)
-        twist_rel, _ = limit_twist(self._evaluate(x_rel, q_rel), c.max_linear_speed_m_s, c.max_angular_speed_rad_s)
+        twist_rel, _ = limit_twist(self.evaluator(x_rel, q_rel), c.max_linear_speed_m_s, c.max_angular_speed_rad_s)
         v_G = w_G = _ZERO3
         if c.use_target_twist and is_fresh(self._target_twist_rx_s, now_s, c.target_timeout_s):
             ff, _ = limit_twist(np.concatenate(self._target_twist), c.max_feedforward_linear_m_s,
@@ -253,7 +255,7 @@ class DsController:
         v_E, w_E = twist_to_base(twist_rel[:3], twist_rel[3:], p_E, p_A, q_G, v_G, w_G)
         twist = np.concatenate([v_E, w_E])
         if not math.isfinite(float(twist @ twist)):
-            self._evaluate.reset()
+            self.evaluator.reset()
             return self._hold(State.FAULT, "DS produced a non-finite twist")
         self.last_relative_pose = (x_rel, q_rel)
         if standoff > 0.0:
@@ -266,18 +268,18 @@ class DsController:
                        standoff: float) -> DsOutput:
         """The rest of :meth:`_step` as one compiled call (core/ds_step_kernel.py: the same formulas)."""
         c = self.config
-        ev = self._evaluate
+        ev = self.evaluator
         ff = bool(c.use_target_twist and is_fresh(self._target_twist_rx_s, now_s, c.target_timeout_s))
         v_G, w_G = self._target_twist
         twist, rel = self._twist_buf, self._rel_buf
         total = ds_step_kernel.ds_step(
-            p_E, q_E, p_G, q_G, standoff, ev._args, -1.0 if ev._fresh else ev._hysteresis, ev._e_prev, ev._e_out,
-            ev.latent_position, ev._out, float(c.max_linear_speed_m_s), float(c.max_angular_speed_rad_s), ff, v_G,
-            w_G, float(c.max_feedforward_linear_m_s), float(c.max_feedforward_angular_rad_s), twist, rel)  # fmt: skip
-        ev._e_prev[:] = ev._e_out
-        ev._fresh = False
+            p_E, q_E, p_G, q_G, standoff, ev.kernel_args, ev.hysteresis_now, ev.error_prev, ev.error_out,
+            ev.latent_position, ev.twist_out, float(c.max_linear_speed_m_s), float(c.max_angular_speed_rad_s),
+            ff, v_G, w_G, float(c.max_feedforward_linear_m_s), float(c.max_feedforward_angular_rad_s),
+            twist, rel)  # fmt: skip
+        ev.commit()
         if not math.isfinite(total):
-            self._evaluate.reset()
+            self.evaluator.reset()
             return self._hold(State.FAULT, "DS produced a non-finite twist")
         x_rel, q_rel = rel[:3].copy(), rel[3:].copy()
         self.last_relative_pose = (x_rel, q_rel)

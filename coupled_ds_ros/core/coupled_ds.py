@@ -264,6 +264,11 @@ class TwistEvaluator:
 
     Keeps the sign of the orientation error between calls, so that at 180° the field picks one
     side and flips only past the hysteresis (SPEC §2.7). Call :meth:`reset` when the target jumps.
+
+    A caller that runs the DS kernel inside a larger compiled call (``core/ds_step_kernel.py``) passes
+    :attr:`kernel_args`, :attr:`hysteresis_now`, :attr:`error_prev`, :attr:`error_out`,
+    :attr:`latent_position` and :attr:`twist_out` to it, then calls :meth:`commit` (what :meth:`__call__`
+    does around ``_kernels.ds_twist``).
     """
 
     def __init__(self, ds: CoupledDS) -> None:
@@ -284,6 +289,36 @@ class TwistEvaluator:
         self._fresh = True
         self._e_prev[:] = (1.0, 0.0, 0.0, 0.0)
 
+    @property
+    def kernel_args(self) -> tuple:
+        """The fitted model as the arguments of ``_kernels.ds_twist`` after the pose (read-only)."""
+        return self._args
+
+    @property
+    def hysteresis_now(self) -> float:
+        """The hysteresis δ for the next evaluation; −1 after :meth:`reset` (take the canonical side)."""
+        return -1.0 if self._fresh else self._hysteresis
+
+    @property
+    def error_prev(self) -> np.ndarray:
+        """The side memory: the error quaternion (scalar-first) of the last evaluation (4,), read by the kernel."""
+        return self._e_prev
+
+    @property
+    def error_out(self) -> np.ndarray:
+        """The buffer (4,) the kernel writes this evaluation's error quaternion into; :meth:`commit` keeps it."""
+        return self._e_out
+
+    @property
+    def twist_out(self) -> np.ndarray:
+        """The buffer (6,) the kernel writes the twist ``[v m/s, ω rad/s]`` (grasp frame) into."""
+        return self._out
+
+    def commit(self) -> None:
+        """After a kernel call on these buffers: keep :attr:`error_out` as the side memory."""
+        self._e_prev[:] = self._e_out
+        self._fresh = False
+
     def __call__(self, x_b: np.ndarray, q_b: np.ndarray) -> np.ndarray:
         """Twist ``[v (3) m/s, ω (3) rad/s]`` (world/grasp frame) at the pose (x_b m, q_b wxyz) of B.
 
@@ -293,8 +328,7 @@ class TwistEvaluator:
         self._q[:] = q_b
         h = -1.0 if self._fresh else self._hysteresis
         _kernels.ds_twist(self._x, self._q, *self._args, h, self._e_prev, self._out, self._e_out, self.latent_position)
-        self._e_prev[:] = self._e_out
-        self._fresh = False
+        self.commit()
         return self._out
 
 

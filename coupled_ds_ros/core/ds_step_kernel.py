@@ -47,7 +47,7 @@ def ds_step(p_E, q_E, p_G, q_G, standoff_m, args, hysteresis, e_prev, e_out, lat
             max_linear, max_angular, feedforward, v_G, w_G, max_ff_linear, max_ff_angular, twist, rel):  # fmt: skip
     """The base-frame twist into ``twist`` (6,), the relative pose ``[x′ (3), q′ (4)]`` into ``rel``.
 
-    ``args``: the DS kernel arguments (``TwistEvaluator._args``); ``hysteresis`` < 0: canonical log (a
+    ``args``: the DS kernel arguments (``TwistEvaluator.kernel_args``); ``hysteresis`` < 0: canonical log (a
     fresh evaluator); ``e_prev``/``e_out``: the evaluator's error-sign memory (the caller copies e_out to
     e_prev); ``latent``: Φ1⁻¹ of the pose; ``ds_out``: the DS twist in G (6,). ``feedforward`` false: v_G,
     ω_G are taken as zero. Returns ``twist·twist`` (non-finite when the twist is).

@@ -105,7 +105,7 @@ class DsNode(Node):
             ds, source = load_or_fit(self.params.values)
         self.ds = ds
         self.controller = DsController(ds, DsConfig.from_values(self.params.values))
-        if reason := check_compiled_tick(self.controller._evaluate, self.params["rate_hz"], self.get_logger()):
+        if reason := check_compiled_tick(self.controller.evaluator, self.params["rate_hz"], self.get_logger()):
             raise ValueError(reason)
         self.get_logger().info(
             f"DS {source}: Φ1 {ds.phi1.n_steps} steps, Φ2 {ds.phi2.n_steps} steps, "

@@ -104,7 +104,7 @@ class GraspController(Node):
             ds, source = dsn.load_or_fit(dv)
         self.target = TargetMonitor(tgp.tracker_config_from(tv), tv["timeout_s"], tgp.extrapolation_from(tv))
         self.ds = DsController(ds, DsConfig.from_values(dv))
-        if reason := check_compiled_tick(self.ds._evaluate, v["rate_hz"], self.get_logger()):
+        if reason := check_compiled_tick(self.ds.evaluator, v["rate_hz"], self.get_logger()):
             raise ValueError(reason)
         kin = ikp.kinematics_from(iv, *ikp.configured_urdf(iv))
         self._gripper_pub = self.create_publisher(Float64MultiArray, iv["gripper_topic"], io.command_qos())

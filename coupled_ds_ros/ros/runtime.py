@@ -358,5 +358,5 @@ def warm_compiled_kernels() -> str:
     from coupled_ds_ros.core import dls_kernel, ds_step_kernel
 
     dls_kernel.warm()  # the IK's damped least squares (ik_node, grasp_controller)
-    ds_step_kernel.warm(ds.evaluator()._args)  # the DS tick's frame maths (ds_node, grasp_controller)
+    ds_step_kernel.warm(ds.evaluator().kernel_args)  # the DS tick's frame maths (ds_node, grasp_controller)
     return f"numba kernels compiled or loaded from the cache in {time.perf_counter() - t0:.1f} s"
