@@ -218,7 +218,7 @@ def test_socket_close_on_an_object_activates_moves_in_one_line_and_reports_the_o
     with FakeUrcap(object_present=lambda: True, **FAST) as server:
         result = socket_gripper(server, speed=128, force=40).close()
     assert result.ok and result.object_detected is True, result.message
-    assert "object detected (OBJ 2)" in result.message
+    assert "object detected (OBJ 2)" in result.message and "activated in" in result.message
     lines = server.lines
     assert lines[:3] == ["GET STA", "SET ACT 0", "SET ATR 0"]  # not active: reset first, as rq_reset
     assert "SET ACT 1" in lines
@@ -245,9 +245,20 @@ def test_socket_backend_keeps_one_connection_and_activates_once():
         g.disconnect()
     assert opened.ok and opened.object_detected is False, opened.message
     assert closed.ok and closed.object_detected is True, closed.message
+    assert "activated in" not in opened.message + closed.message  # active already: nothing to report
     assert server.connections == 1
     assert server.lines.count("SET ACT 1") == 1
     assert "SET POS 0 SPE 255 FOR 150 GTO 1" in server.lines
+
+
+def test_socket_activate_on_an_active_gripper_reports_it_and_sends_no_reset():
+    with FakeUrcap(**FAST) as server:
+        g = socket_gripper(server)
+        first, again = g.activate(), g.activate()
+        g.disconnect()
+    assert first.ok and "activated in" in first.message, first.message
+    assert again.ok and "already active (STA 3)" in again.message, again.message
+    assert server.lines.count("SET ACT 0") == 1
 
 
 def test_socket_backend_without_auto_activate_refuses_an_inactive_gripper():

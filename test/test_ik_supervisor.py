@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from coupled_ds_ros.control.ik_supervisor import IkConfig, IkSupervisor
+from coupled_ds_ros.control.joint_states import JointStateFault
 from coupled_ds_ros.control.state import State
 from coupled_ds_ros.control.workspace import Workspace
 from coupled_ds_ros.core import quaternion as quat
@@ -124,19 +125,35 @@ def test_joint_states_merge_by_name_and_a_gripper_only_message_changes_nothing(k
     assert sup.step(T0).state is State.TRACKING
 
 
-@pytest.mark.parametrize("names, positions, reason", [
-    (["shoulder_pan_joint"] * 2 + list(UR_JOINT_NAMES[2:]), Q0.tolist(), "duplicate"),
-    (list(UR_JOINT_NAMES), Q0[:5].tolist(), "positions"),
-    (list(UR_JOINT_NAMES), [np.nan, *Q0[1:]], "non-finite"),
+@pytest.mark.parametrize("names, positions, kind, text", [
+    (["shoulder_pan_joint"] * 2 + list(UR_JOINT_NAMES[2:]), Q0.tolist(), JointStateFault.DUPLICATE_NAMES,
+     "duplicate"),
+    (list(UR_JOINT_NAMES), Q0[:5].tolist(), JointStateFault.MISSING_POSITIONS, "5 positions"),
+    (list(UR_JOINT_NAMES), [np.nan, *Q0[1:]], JointStateFault.NON_FINITE, "shoulder_pan_joint"),
 ])  # fmt: skip
-def test_bad_joint_states_are_refused_with_the_reason_and_the_arm_stops(kin, names, positions, reason):
+def test_bad_joint_states_are_refused_with_the_reason_and_the_arm_stops(kin, names, positions, kind, text):
     arm = Arm(kin, resume_after_s=0.0)
     arm.cycle(20)
     assert np.any(arm.commands[-1])
-    assert reason in arm.sup.on_joint_state(arm.t, names, positions, arm.t)
+    reason = arm.sup.on_joint_state(arm.t, names, positions, arm.t)
+    assert reason.kind is kind and text in str(reason)
     _, cmd, state, _ = arm.cycle(joints=False)
-    assert state is State.STALE_INPUT
+    assert state is State.STALE_INPUT  # not the FAULT of a second source: only that kind holds one
     assert np.linalg.norm(cmd) < np.linalg.norm(arm.commands[-2])  # the stop has begun
+
+
+def test_joint_states_from_a_second_source_are_a_fault_held_until_none_came_for_the_hold_time(kin):
+    from coupled_ds_ros.control.ik_supervisor import JOINT_STATE_CONFLICT_HOLD_S
+
+    arm = Arm(kin, resume_after_s=0.0)
+    arm.cycle(20)
+    reason = arm.sup.on_joint_state(arm.t, list(UR_JOINT_NAMES), [0.0] * 6, arm.t)  # a publisher at zeros
+    assert reason.kind is JointStateFault.SECOND_SOURCE
+    t_conflict = arm.t
+    _, _, state, why = arm.cycle()
+    assert state is State.FAULT and why.startswith("joint_states from two sources: positions jumped")
+    arm.run_until(lambda h: h[2] is not State.FAULT, max_s=2.0 * JOINT_STATE_CONFLICT_HOLD_S)
+    assert arm.t - t_conflict >= JOINT_STATE_CONFLICT_HOLD_S
 
 
 def test_a_stale_twist_starts_the_stop_in_exactly_the_first_cycle_past_the_timeout(kin):

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from coupled_ds_ros.control.joint_states import JointStateMerger
+from coupled_ds_ros.control.joint_states import JointStateFault, JointStateMerger
 from coupled_ds_ros.control.sources import SourceGuard
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES
 
@@ -43,7 +43,7 @@ def test_a_forgotten_joint_state_publisher_at_zeros_is_refused_as_a_second_sourc
     assert m.update(0.000, names, Q0.tolist(), 0.000) is None
     assert m.update(0.002, names, (Q0 + 0.001).tolist(), 0.002) is None  # the arm moving at 0.5 rad/s
     reason = m.update(0.004, names, [0.0] * 6, 0.004)
-    assert reason and "second source" in reason
+    assert reason.kind is JointStateFault.SECOND_SOURCE and "second source" in reason.text
     assert not m.complete  # the arm stops until a consistent stream is back
 
 
@@ -54,4 +54,5 @@ def test_a_replay_of_old_positions_is_refused_while_the_arm_moves():
     for k in range(500):  # 1 s at 1 rad/s on the shoulder
         q[0] += 0.002
         assert m.update(0.002 * k, names, q.tolist(), 0.002 * k) is None
-    assert "second source" in m.update(1.0, names, Q0.tolist(), 1.0)  # fresh stamp, positions 1 s old
+    reason = m.update(1.0, names, Q0.tolist(), 1.0)  # fresh stamp, positions 1 s old
+    assert reason.kind is JointStateFault.SECOND_SOURCE

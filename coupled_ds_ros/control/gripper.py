@@ -228,6 +228,7 @@ class TopicGripper:
 # Robotiq ``ObjectStatus`` (gOBJ) values, as sdurobotics ur_rtde ``doc/_static/robotiq_gripper.py`` names them.
 OBJ_MOVING, OBJ_STOPPED_OPENING, OBJ_STOPPED_CLOSING, OBJ_AT_POSITION = 0, 1, 2, 3
 _STA_ACTIVE = 3
+_ALREADY_ACTIVE = GripperResult(True, "already active (STA 3)")
 
 
 class RobotiqSocketGripper:
@@ -316,7 +317,7 @@ class RobotiqSocketGripper:
 
     def activate(self) -> GripperResult:
         """Activate the gripper unless it is active already (the fingers move on a real 2F-85)."""
-        return self._run("activate", lambda: self._ensure_active(force_allowed=True))
+        return self._run("activate", lambda: self._ensure_active(force_allowed=True) or _ALREADY_ACTIVE)
 
     def close(self) -> GripperResult:
         return self._run("close", lambda: self._move(self.closed_position, closing=True))
@@ -354,10 +355,11 @@ class RobotiqSocketGripper:
             return GripperResult(False, f"gripper {what}: {self.where}: {exc}")
         return GripperResult(result.ok, f"gripper {what}: {result.message}", result.object_detected)
 
-    def _ensure_active(self, force_allowed: bool) -> GripperResult:
+    def _ensure_active(self, force_allowed: bool) -> GripperResult | None:
+        """Activate the gripper if it is not active: the activation's result, or None (already active)."""
         sta = self._get("STA")
         if sta == _STA_ACTIVE:
-            return GripperResult(True, "already active (STA 3)")
+            return None
         if not (force_allowed or self.auto_activate):
             raise _ProtocolError(f"gripper not active (STA {sta}) and auto_activate is off")
         t0 = self._clock()
@@ -372,7 +374,7 @@ class RobotiqSocketGripper:
 
     def _move(self, position: int, closing: bool) -> GripperResult:
         activation = self._ensure_active(force_allowed=False)
-        prefix = "" if activation.message.startswith("already") else activation.message + "; "
+        prefix = "" if activation is None else activation.message + "; "
         self._set(("POS", position), ("SPE", self.speed), ("FOR", self.force), ("GTO", 1))
         self._poll_until(lambda: self._get("PRE") == position, self.motion_timeout_s,
                          f"the request echo (PRE {position})")

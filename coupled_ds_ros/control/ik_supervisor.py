@@ -57,7 +57,7 @@ from coupled_ds_ros.control.config import FromValues
 from coupled_ds_ros.control.follow_monitor import FollowMonitor
 from coupled_ds_ros.control.gripper import AsyncGripper, ConvergenceMonitor, GripperBackend
 from coupled_ds_ros.control.inputs import check_frame, check_pose, check_stamp, check_twist, is_fresh
-from coupled_ds_ros.control.joint_states import JointStateMerger
+from coupled_ds_ros.control.joint_states import JointStateFault, JointStateMerger, JointStateRejection
 from coupled_ds_ros.control.link_clearance import LinkClearance
 from coupled_ds_ros.control.state import State
 from coupled_ds_ros.control.workspace import Workspace
@@ -232,14 +232,15 @@ class IkSupervisor:
 
     # ---------------------------------------------------------------------------------- inputs
 
-    def on_joint_state(self, now_s: float, names: list[str], positions: list[float], stamp_s: float) -> str | None:
-        """A JointState received at ``now_s`` (merged by name). The rejection reason, or None."""
+    def on_joint_state(self, now_s: float, names: list[str], positions: list[float],
+                       stamp_s: float) -> JointStateRejection | None:
+        """A JointState received at ``now_s`` (merged by name). Why it was rejected, or None."""
         reason = self.joints.update(now_s, names, positions, stamp_s)
         if reason is not None:
             self.rejected["joint_states"] += 1
             self._clean_since_s = None
-            if "second source" in reason:
-                self._js_conflict = (now_s, reason)
+            if reason.kind is JointStateFault.SECOND_SOURCE:
+                self._js_conflict = (now_s, reason.text)
         return reason
 
     def on_twist(self, now_s: float, frame_id: str, stamp_s: float, v: np.ndarray, w: np.ndarray) -> str | None:

@@ -24,10 +24,32 @@ stamp (or receipt) interval; the IK supervisor compares it with what it commande
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
+
+
+class JointStateFault(enum.Enum):
+    """Why a JointState message was rejected (the kind; :class:`JointStateRejection` has the details)."""
+
+    DUPLICATE_NAMES = "duplicate joint names"
+    MISSING_POSITIONS = "fewer positions than names"
+    NON_FINITE = "non-finite position"
+    SECOND_SOURCE = "positions jumped further than the arm can move"  # another publisher on the topic
+
+
+@dataclass(frozen=True)
+class JointStateRejection:
+    """A rejected JointState: ``kind`` for decisions, ``text`` (the values involved) for people."""
+
+    kind: JointStateFault
+    text: str
+
+    def __str__(self) -> str:
+        return self.text
 
 
 class JointStateMerger:
@@ -44,7 +66,7 @@ class JointStateMerger:
         self.jump_slack_rad = float(jump_slack_rad)
         self._n = len(self.joint_names)
         self._slot = {name: i for i, name in enumerate(self.joint_names)}
-        self._index_cache: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray] | str] = {}
+        self._index_cache: dict[tuple[str, ...], tuple[np.ndarray, np.ndarray] | JointStateRejection] = {}
         self._last_stamp: dict[tuple[str, ...], float] = {}
         self.reset()
         self.version = 0  # counts accepted updates: a cache key for work done on the positions
@@ -60,13 +82,14 @@ class JointStateMerger:
         self._prev: tuple[float, np.ndarray] | None = None  # (time s, complete q) for the velocity
         self.velocity_rad_s = np.zeros(self._n)
 
-    def _index(self, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray] | str:
+    def _index(self, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray] | JointStateRejection:
         """(slots in our order, positions in the message) for a name list, or why it is unusable."""
         cached = self._index_cache.get(names)
         if cached is not None:
             return cached
         if len(set(names)) != len(names):
-            result: tuple[np.ndarray, np.ndarray] | str = f"duplicate joint names in {list(names)}"
+            result: tuple[np.ndarray, np.ndarray] | JointStateRejection = JointStateRejection(
+                JointStateFault.DUPLICATE_NAMES, f"duplicate joint names in {list(names)}")
         else:
             pairs = [(self._slot[n], i) for i, n in enumerate(names) if n in self._slot]
             result = (np.array([s for s, _ in pairs], dtype=int), np.array([i for _, i in pairs], dtype=int))
@@ -75,22 +98,24 @@ class JointStateMerger:
         self._index_cache[names] = result
         return result
 
-    def update(self, now_s: float, names: Sequence[str], positions: Sequence[float], stamp_s: float) -> str | None:
-        """Merge one message received at ``now_s`` (s); None if used or ignored, else the rejection reason."""
+    def update(self, now_s: float, names: Sequence[str], positions: Sequence[float],
+               stamp_s: float) -> JointStateRejection | None:
+        """Merge one message received at ``now_s`` (s); None if used or ignored, else why it was rejected."""
         key = tuple(names)
         index = self._index(key)
-        if isinstance(index, str):
+        if isinstance(index, JointStateRejection):
             return self._reject(index)
         slots, cols = index
         if slots.size == 0:
             self.ignored += 1
             return None
         if len(positions) < len(key):
-            return self._reject(f"{len(key)} names but {len(positions)} positions")
+            return self._reject(JointStateRejection(JointStateFault.MISSING_POSITIONS,
+                                                    f"{len(key)} names but {len(positions)} positions"))
         q_msg = np.asarray(positions, dtype=float)[cols]
         if not math.isfinite(float(q_msg @ q_msg)):
             bad = [self.joint_names[s] for s, v in zip(slots, q_msg, strict=True) if not math.isfinite(v)]
-            return self._reject(f"non-finite position for {bad}")
+            return self._reject(JointStateRejection(JointStateFault.NON_FINITE, f"non-finite position for {bad}"))
         held = self._q[slots]
         # The time between the samples: by their stamps when both have one (messages queued behind a busy
         # executor arrive in a burst), else by receipt.
@@ -100,8 +125,9 @@ class JointStateMerger:
         if np.isfinite(held).all():
             jump = float(np.abs(q_msg - held).max())
             if jump > self.max_speed_rad_s * dt + self.jump_slack_rad:
-                return self._reject(f"positions jumped {jump:.3f} rad in {dt * 1000:.0f} ms: a second source "
-                                    "on the topic (joint_state_publisher, a bag)?")
+                return self._reject(JointStateRejection(
+                    JointStateFault.SECOND_SOURCE, f"positions jumped {jump:.3f} rad in {dt * 1000:.0f} ms: a "
+                    "second source on the topic (joint_state_publisher, a bag)?"))
         if stamp_s != 0.0 and self._last_stamp.get(key) == stamp_s:
             self.repeated += 1  # a frozen stream: no news about the arm
             self._q[slots] = q_msg
@@ -118,7 +144,7 @@ class JointStateMerger:
             self._prev = (t, self._q.copy())
         return None
 
-    def _reject(self, reason: str) -> str:
+    def _reject(self, reason: JointStateRejection) -> JointStateRejection:
         self.rejected += 1
         self.reset()
         return reason
