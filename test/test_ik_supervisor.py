@@ -11,7 +11,7 @@ import pytest
 
 from coupled_ds_ros.control.ik_supervisor import IkConfig, IkSupervisor
 from coupled_ds_ros.control.joint_states import JointStateFault
-from coupled_ds_ros.control.state import State
+from coupled_ds_ros.control.state import Phase, State
 from coupled_ds_ros.control.workspace import Workspace
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES, ArmKinematics, DlsConfig, DlsIkController
@@ -274,7 +274,9 @@ def test_a_close_on_nothing_backs_off_retries_and_faults_after_the_last_attempt(
     arm.target = (p_grasp, q_grasp)
     arm.twist = np.zeros(6)
     arm.run_until(lambda h: "missed grasp 1/3" in h[3])
+    assert arm.sup.phase is Phase.BACKING_OFF  # the open was answered at once (a non-blocking backend)
     entry = arm.run_until(lambda h: "backed off" in h[3])
+    assert arm.sup.phase is None  # following the twist again
     approach = quat.rotate(q_grasp, np.array([0.0, 0.0, 1.0]))
     backed = p_grasp - arm.tcp()[0]
     assert float(backed @ approach) == pytest.approx(0.03, abs=0.003)  # along −z of the TCP
@@ -286,7 +288,7 @@ def test_a_close_on_nothing_backs_off_retries_and_faults_after_the_last_attempt(
         entry = arm.cycle()
         if entry[2] is State.FAULT:
             break
-    assert entry[2] is State.FAULT and "closed on nothing 3 of 3" in entry[3]
+    assert entry[2] is State.FAULT and "closed on nothing 3 of 3" in entry[3] and arm.sup.phase is Phase.FAULT
     assert gripper.calls == ["close", "open", "close", "open", "close"]
     assert not np.any(arm.commands[-1])
 
@@ -295,7 +297,9 @@ def test_a_grasp_on_an_object_lifts_along_base_z_when_asked(kin):
     arm = Arm(kin, resume_after_s=0.0, post_grasp_lift_m=0.05)
     converge_target(arm)
     p0 = arm.tcp()[0]
+    arm.run_until(lambda h: h[2] is State.GRASPED and arm.sup.phase is Phase.LIFTING)
     arm.run_until(lambda h: h[2] is State.GRASPED and "lifted" in h[3])
+    assert arm.sup.phase is Phase.GRASPED
     arm.cycle(200)
     rise = arm.tcp()[0] - p0
     assert rise[2] == pytest.approx(0.05, abs=0.003) and np.linalg.norm(rise[:2]) < 0.002

@@ -59,7 +59,7 @@ from coupled_ds_ros.control.gripper import AsyncGripper, ConvergenceMonitor, Gri
 from coupled_ds_ros.control.inputs import check_frame, check_pose, check_stamp, check_twist, is_fresh
 from coupled_ds_ros.control.joint_states import JointStateFault, JointStateMerger, JointStateRejection
 from coupled_ds_ros.control.link_clearance import LinkClearance
-from coupled_ds_ros.control.state import State
+from coupled_ds_ros.control.state import Phase, State
 from coupled_ds_ros.control.workspace import Workspace
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.kinematics import ArmKinematics, DlsConfig, DlsIkController
@@ -113,18 +113,6 @@ class IkOutput(NamedTuple):
     command: np.ndarray
     state: State
     reason: str
-
-
-class _Phase:
-    """What the supervisor is doing besides following the twist (None = following it)."""
-
-    GRASPING = "grasping"  # close in flight
-    SETTLING = "settling"  # closed without feedback (topic backend): give the fingers time before lifting
-    GRASPED = "grasped"
-    LIFTING = "lifting"
-    OPENING = "opening"  # missed grasp: open in flight
-    BACKING_OFF = "backing_off"
-    FAULT = "fault"
 
 
 _ZERO3 = np.zeros(3)
@@ -182,7 +170,7 @@ class IkSupervisor:
         self._target_speed = (0.0, 0.0)
         self._target_twist_rx_s: float | None = None
         self._clean_since_s: float | None = None  # every input good since then (resume hysteresis)
-        self._phase: str | None = None
+        self._phase: Phase | None = None
         self._phase_reason = ""
         self._phase_start_p: np.ndarray | None = None
         self._backoff_dir: np.ndarray | None = None
@@ -204,9 +192,8 @@ class IkSupervisor:
         self.last_qdot_model = np.zeros(kinematics.nv)
 
     @property
-    def phase(self) -> str | None:
-        """What the supervisor does besides following the twist: ``grasping`` (close in flight), ``lifting``,
-        ``grasped``, ``opening`` / ``backing_off`` (after a missed grasp), ``fault``; None = following it."""
+    def phase(self) -> Phase | None:
+        """What the supervisor does besides following the twist (:class:`Phase`); None = following it."""
         return self._phase
 
     # ------------------------------------------------------------------------------ graph checks
@@ -316,7 +303,7 @@ class IkSupervisor:
         try:
             state, reason, qdot = self._decide(now_s)
         except Exception as exc:  # never leave the last (moving) command standing
-            self._phase, self._phase_reason = _Phase.FAULT, f"internal error: {type(exc).__name__}: {exc}"
+            self._phase, self._phase_reason = Phase.FAULT, f"internal error: {type(exc).__name__}: {exc}"
             state, reason, qdot = State.FAULT, self._phase_reason, None
         if qdot is None or not math.isfinite(float(qdot @ qdot)):
             qdot = np.zeros(self.kinematics.nv)
@@ -342,9 +329,9 @@ class IkSupervisor:
         self._now_s = now_s
         self.gripper.tick(now_s)
         self._poll_gripper()
-        if self._phase == _Phase.FAULT:
+        if self._phase is Phase.FAULT:
             return State.FAULT, self._phase_reason, None
-        if self._phase == _Phase.GRASPED:  # holding the bottle still: stale inputs change nothing
+        if self._phase is Phase.GRASPED:  # holding the bottle still: stale inputs change nothing
             return State.GRASPED, self._phase_reason, self._ramp_down()
         if self.source_fault:
             self._clean_since_s = None
@@ -483,38 +470,38 @@ class IkSupervisor:
     def _phase_cycle(self, now_s: float, q: np.ndarray) -> tuple[State, str, np.ndarray | None]:
         c = self.config
         phase = self._phase
-        if phase == _Phase.GRASPING:
+        if phase is Phase.GRASPING:
             return State.GRASPING, "closing the gripper", self._ramp_down()
-        if phase == _Phase.SETTLING:
+        if phase is Phase.SETTLING:
             if now_s < self._settle_until_s:
                 reason = "waiting for the fingers to close (no feedback from the gripper)"
                 return State.GRASPING, reason, self._ramp_down()
-            self._phase = phase = _Phase.LIFTING
-        if phase == _Phase.OPENING:
+            self._phase = phase = Phase.LIFTING
+        if phase is Phase.OPENING:
             return State.TRACKING, self._phase_reason, self._ramp_down()
-        if phase in (_Phase.LIFTING, _Phase.BACKING_OFF):
+        if phase in (Phase.LIFTING, Phase.BACKING_OFF):
             p_now = self.ee_pose[0]
             if self._phase_start_p is None:
                 self._phase_start_p = p_now.copy()
-            if phase == _Phase.LIFTING:
+            if phase is Phase.LIFTING:
                 goal_m, direction, speed = c.post_grasp_lift_m, np.array([0.0, 0.0, 1.0]), c.lift_speed_m_s
             else:
                 direction = -quat.rotate(self.ee_pose[1], np.array([0.0, 0.0, 1.0]))  # back along the approach
                 goal_m, speed = c.missed_grasp_backoff_m, c.backoff_speed_m_s
-            if phase == _Phase.BACKING_OFF and self._backoff_dir is None:
+            if phase is Phase.BACKING_OFF and self._backoff_dir is None:
                 self._backoff_dir = direction
-            if phase == _Phase.BACKING_OFF:
+            if phase is Phase.BACKING_OFF:
                 direction = self._backoff_dir
             travelled = float(np.linalg.norm(p_now - self._phase_start_p))
             if travelled >= goal_m:
-                if phase == _Phase.LIFTING:
-                    self._phase, self._phase_reason = _Phase.GRASPED, f"grasped and lifted {travelled * 1000:.0f} mm"
+                if phase is Phase.LIFTING:
+                    self._phase, self._phase_reason = Phase.GRASPED, f"grasped and lifted {travelled * 1000:.0f} mm"
                     return State.GRASPED, self._phase_reason, self._ramp_down()
                 self._phase = None  # backed off: the DS converges again
                 self.monitor.rearm()
                 return State.TRACKING, f"backed off {travelled * 1000:.0f} mm: approaching again", self._ramp_down()
             twist = np.concatenate((direction * speed, _ZERO3))
-            state = State.GRASPED if phase == _Phase.LIFTING else State.TRACKING
+            state = State.GRASPED if phase is Phase.LIFTING else State.TRACKING
             return state, self._phase_reason, self._move(q, twist)
         return State.GRASPED, self._phase_reason, self._ramp_down()  # GRASPED: hold still
 
@@ -528,7 +515,7 @@ class IkSupervisor:
 
     def _request_close(self) -> None:
         self.gripper_close_requests += 1
-        self._phase, self._phase_reason = _Phase.GRASPING, "closing the gripper"
+        self._phase, self._phase_reason = Phase.GRASPING, "closing the gripper"
         self.gripper.request_close()
         self._poll_gripper()  # a non-blocking backend has answered already
 
@@ -538,29 +525,29 @@ class IkSupervisor:
             return
         phase = self._phase
         if not result.ok:
-            self._phase, self._phase_reason = _Phase.FAULT, f"{result.message} (call ~/rearm to retry)"
-        elif phase == _Phase.GRASPING and result.object_detected is False:
+            self._phase, self._phase_reason = Phase.FAULT, f"{result.message} (call ~/rearm to retry)"
+        elif phase is Phase.GRASPING and result.object_detected is False:
             self.grasp_attempts += 1
             self.missed_grasps += 1
             n = self.config.max_grasp_attempts
             if self.grasp_attempts >= n:
-                self._phase = _Phase.FAULT
+                self._phase = Phase.FAULT
                 self._phase_reason = f"missed grasp: the gripper closed on nothing {self.grasp_attempts} of {n} times"
                 return
-            self._phase = _Phase.OPENING
+            self._phase = Phase.OPENING
             self._phase_reason = f"missed grasp {self.grasp_attempts}/{n}: opening, then backing off"
             self.gripper.request_open()
             self._poll_gripper()
-        elif phase == _Phase.GRASPING:
+        elif phase is Phase.GRASPING:
             self.grasp_attempts = 0
             lift = self.config.post_grasp_lift_m > 0.0
             blind = result.object_detected is None  # the backend cannot tell when the fingers have closed
-            self._phase = (_Phase.SETTLING if blind else _Phase.LIFTING) if lift else _Phase.GRASPED
+            self._phase = (Phase.SETTLING if blind else Phase.LIFTING) if lift else Phase.GRASPED
             self._phase_reason = result.message + ("; lifting" if lift else "")
             self._phase_start_p = None
             self._settle_until_s = self._now_s + self.config.gripper_settle_s
-        elif phase == _Phase.OPENING:
-            self._phase = _Phase.BACKING_OFF
+        elif phase is Phase.OPENING:
+            self._phase = Phase.BACKING_OFF
             self._phase_start_p = None
             self._backoff_dir = None
 
@@ -577,7 +564,7 @@ class IkSupervisor:
         self.controller.reset()
         self.gripper.request_open()
         self._poll_gripper()
-        if self._phase == _Phase.FAULT:
+        if self._phase is Phase.FAULT:
             return False, f"re-arm failed: {self._phase_reason}"
         return True, f"re-armed from {was}: gripper opening, tracking resumes"
 

@@ -35,7 +35,7 @@ import numpy as np
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
 from coupled_ds_ros.control.gripper import GripperResult
 from coupled_ds_ros.control.ik_supervisor import IkConfig, IkSupervisor
-from coupled_ds_ros.control.state import State
+from coupled_ds_ros.control.state import Phase, State
 from coupled_ds_ros.control.target_monitor import Extrapolation, TargetMonitor
 from coupled_ds_ros.control.target_tracker import TrackerConfig
 from coupled_ds_ros.control.workspace import Workspace
@@ -287,15 +287,15 @@ class PhysicsGripper:
 
 
 #: IkSupervisor phase → the outcome monitor's phase (coupled_ds_ros.sim.mujoco.outcome).
-_OUTCOME_PHASE = {None: "approach", "grasping": "closing", "lifting": "lifting", "grasped": "holding",
-                  "opening": "retry", "backing_off": "retry"}
+_OUTCOME_PHASE = {None: "approach", Phase.GRASPING: "closing", Phase.LIFTING: "lifting", Phase.GRASPED: "holding",
+                  Phase.OPENING: "retry", Phase.BACKING_OFF: "retry"}
 
 
 def outcome_phase(supervisor: IkSupervisor) -> str:
     """What the outcome monitor is told: ``approach``, ``closing``, ``lifting``, ``holding``, ``retry``
     (a missed grasp being undone), ``missed`` (FAULT after the last missed grasp) or ``fault``."""
     phase = supervisor.phase
-    if phase == "fault":
+    if phase is Phase.FAULT:
         return "missed" if supervisor.reason.startswith("missed grasp") else "fault"
     return _OUTCOME_PHASE[phase]
 
