@@ -5,7 +5,6 @@ import pytest
 from coupled_ds_ros.control.gripper import (
     ROBOTIQ_2F85_CLOSED_RAD,
     NullGripper,
-    RobotiqSocketGripper,
     TopicGripper,
 )
 from coupled_ds_ros.ros.gripper_action import ActionGripper
@@ -16,6 +15,7 @@ from coupled_ds_ros.ros.gripper_backends import (
     make_gripper_backend,
     validate_gripper_params,
 )
+from coupled_ds_ros.ros.urcap_client import RobotiqSocketGripper
 
 # What ik_node declared before this module existed: user parameter files use these names and defaults.
 OLD_IK_NODE_GRIPPER_PARAMS = {

@@ -54,8 +54,9 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from coupled_ds_ros.control.config import FromValues
+from coupled_ds_ros.control.convergence import ConvergenceMonitor
 from coupled_ds_ros.control.follow_monitor import FollowMonitor
-from coupled_ds_ros.control.gripper import AsyncGripper, ConvergenceMonitor, GripperBackend
+from coupled_ds_ros.control.gripper import AsyncGripper, GripperBackend
 from coupled_ds_ros.control.inputs import check_frame, check_pose, check_stamp, check_twist, is_fresh
 from coupled_ds_ros.control.joint_states import JointStateFault, JointStateMerger, JointStateRejection
 from coupled_ds_ros.control.link_clearance import LinkClearance

@@ -5,7 +5,8 @@
 :data:`GRIPPER_REBUILD_PARAMS` changes). The names and defaults of the first seven parameters are the
 ones ``ik_node`` always had, so existing parameter files keep working.
 
-Backends (all in :mod:`coupled_ds_ros.control.gripper` except ``action``):
+Backends (:mod:`coupled_ds_ros.control.gripper`; ``socket``: :mod:`coupled_ds_ros.ros.urcap_client`; ``action``:
+:mod:`coupled_ds_ros.ros.gripper_action`):
 
 =========  ======================================================================================
 topic      ``std_msgs/Float64MultiArray`` ``[rad]`` to a forward command controller on
@@ -28,15 +29,14 @@ from rclpy.node import Node
 from coupled_ds_ros.control.gripper import (
     ROBOTIQ_2F85_CLOSED_RAD,
     ROBOTIQ_2F85_OPEN_RAD,
-    ROBOTIQ_URCAP_PORT,
     GripperBackend,
     NullGripper,
-    RobotiqSocketGripper,
     TopicGripper,
 )
 from coupled_ds_ros.ros.gripper_action import GRIPPER_ACTION_NAME, ActionGripper
 from coupled_ds_ros.ros.interfaces import GRIPPER_COMMAND_TOPIC
 from coupled_ds_ros.ros.params import ParamSpec
+from coupled_ds_ros.ros.urcap_client import ROBOTIQ_URCAP_PORT, RobotiqSocketGripper
 
 GRIPPER_BACKENDS = ("topic", "socket", "action", "none")
 
