@@ -545,12 +545,12 @@ def test_tracker_refuses_an_unusable_configuration_with_the_reason(field, value,
     assert TrackerConfig(**{field: value}).problem()
 
 
-def test_tracker_legacy_three_argument_call_keeps_the_old_stamp_only_behaviour():
-    """target_node calls update(stamp, p, q) until it passes its clock: same results as before."""
+def test_tracker_update_needs_the_receipt_time_and_the_stamp():
+    """One signature: (receipt time, stamp, p, q[, frame]); a stamp-only call no longer passes for one."""
     tr = _tracker()
-    assert tr.update(0.0, P_OK, Q_I).accepted
-    assert tr.update(0.0, P_OK, Q_I).reason is DropReason.STAMP_NOT_INCREASING
-    assert tr.update(0.005, [0.0, 0.0, 0.0], Q_I).reason is DropReason.OCCLUDED
+    with pytest.raises(TypeError):
+        tr.update(T0, P_OK, Q_I)
+    assert tr.update(T0, T0, P_OK, Q_I).accepted
 
 
 def test_tracker_twist_is_the_grasp_frame_twist_in_base():

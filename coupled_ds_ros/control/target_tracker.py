@@ -495,7 +495,7 @@ class TargetTracker:
         now_s: float,
         stamp_s: float,
         p_WO: ArrayLike,
-        q_WO: ArrayLike | None = None,
+        q_WO: ArrayLike,
         frame_id: str | None = None,
     ) -> TrackResult:
         """Process one measured object pose.
@@ -506,20 +506,13 @@ class TargetTracker:
             p_WO: position of the object in the Vicon world W (m).
             q_WO: its orientation, scalar-first ``[w, x, y, z]`` (convert from the message's x, y, z, w).
             frame_id: the message's ``header.frame_id``; None skips the frame check (the caller has none).
-
-        Transitional form ``update(stamp_s, p_WO, q_WO)`` (three arguments, what target_node calls until
-        it passes its clock): the stamp also stands for the receipt time and is not judged (the old rule).
         """
-        if q_WO is None:  # legacy three-argument call: (stamp_s, p_WO, q_WO)
-            now_s, stamp_s, p_WO, q_WO = float(now_s), float(now_s), stamp_s, p_WO
-            stamp: float | None = float(now_s)
-        else:
-            c = self.config
-            if frame_id is not None and frame_id != c.expected_frame_id:
-                return self._drop(DropReason.WRONG_FRAME)
-            stamp, reason = judge_stamp(now_s, stamp_s, c.max_stamp_skew_s, c.allow_unstamped)
-            if reason is not None:
-                return self._drop(reason)
+        c = self.config
+        if frame_id is not None and frame_id != c.expected_frame_id:
+            return self._drop(DropReason.WRONG_FRAME)
+        stamp, reason = judge_stamp(now_s, stamp_s, c.max_stamp_skew_s, c.allow_unstamped)
+        if reason is not None:
+            return self._drop(reason)
         now_s = float(now_s)
         check = validate_pose(p_WO, q_WO, self.config.quat_norm_tolerance, self._occluded_p)
         if not check.ok:
