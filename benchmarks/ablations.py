@@ -60,7 +60,7 @@ def main() -> int:
         measure("no start anchor", demo)
     finally:
         dm.anchor_ends = original
-    measure("beta 0.7", demo, DSSettings(check_starts=0, fit=dm.FitSettings(beta=0.7)))
+    measure("beta 0.7", demo, DSSettings(check_starts=0, fit=dm.FitSettings(position_step_fraction=0.7)))
     measure("no width cap (max_width 1e6)", demo, DSSettings(check_starts=0, fit=dm.FitSettings(max_width=1e6)))
     paused = with_pause(demo)
     measure("2 s pause at 1.5 s", paused)

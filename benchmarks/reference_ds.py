@@ -190,7 +190,7 @@ class ReferenceDS:
 
         return cls(
             steps(ds.phi1), steps(ds.phi2), ds.P.copy(), float(ds.v_lat), float(ds.r0_m),
-            float(ds.settings.beta), float(ds.settings.max_feedback_angular_speed_rad_s),
+            float(ds.settings.orientation_gain_per_s), float(ds.settings.max_feedback_angular_speed_rad_s),
         )  # fmt: skip
 
     def twist(self, x_b: np.ndarray, q_b: np.ndarray) -> np.ndarray:
@@ -311,7 +311,7 @@ def _greedy_fit(
             break
         if not pos_done:
             m = int(np.argmax(pos_err))
-            c, v = z[m].copy(), s.beta * (y_t[m] - z[m])
+            c, v = z[m].copy(), s.position_step_fraction * (y_t[m] - z[m])
             rho_max = s.margin * RHO_V_BOUND / max(float(np.linalg.norm(v)), 1e-300)
             d2 = np.sum((z - c) ** 2, axis=1)
 
@@ -327,7 +327,7 @@ def _greedy_fit(
         rot_err = qdist(tgt_q, qc)
         if rot_err.max() > s.tol_orientation_rad:
             j = int(np.argmax(rot_err))
-            u = s.beta_q * qlog(qmul(tgt_q[j], qconj(qc[j])))  # canonical log before the power
+            u = s.orientation_step_fraction * qlog(qmul(tgt_q[j], qconj(qc[j])))  # canonical log before the power
             theta = 2.0 * float(np.linalg.norm(u))
             if theta > 1e-12:
                 p = z[j].copy()

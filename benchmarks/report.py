@@ -655,7 +655,7 @@ def write_report(
             "(rotation steps do not move points); on orientation it trades a sharper fit for a smoother field "
             "(smaller ω spikes, so less lag of the integrated orientation). The value 4 was picked from a sweep "
             "of {12 (default), 6, 4} on the default demo and three pose-LASA shapes (Sshape, heee, Khamesh), "
-            "made when the default FitSettings.beta was still 0.7; "
+            "made when the default FitSettings.position_step_fraction (β) was still 0.7; "
             "β = −8 (the SPEC's range is [−8, −2]) doubles the rate at which the orientation error decays, which "
             "halves the tracking lag. 'Tracking' is the mean angle between the integrated latent orientation "
             "and g2(x) (an integration effect at dt = 2 ms); 'field' is the learned orientation g1 ⊗ g2 at the "

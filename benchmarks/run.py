@@ -35,7 +35,8 @@ VARIANTS = ("default", "pose", "lasa")
 #: the alternative user settings of the sensitivity table (see the report's text for how it was chosen).
 SENSITIVITY = {
     "FitSettings(max_orientation_gradient=4)": DSSettings(fit=FitSettings(max_orientation_gradient=4.0)),
-    "same + DSSettings(beta=-8)": DSSettings(beta=-8.0, fit=FitSettings(max_orientation_gradient=4.0)),
+    "same + DSSettings(orientation_gain_per_s=-8)": DSSettings(orientation_gain_per_s=-8.0,
+                                                               fit=FitSettings(max_orientation_gradient=4.0)),
 }
 VARIANT_NAMES = {"default": "default demo", "pose": "pose-LASA", "lasa": "LASA"}
 

@@ -174,7 +174,7 @@ def test_a_fit_refused_by_the_rollout_check_is_refit_with_gentler_steps_before_i
     seen = []
 
     def check(ds, n_starts=32, seed=0, passes=lambda fit: fit.margin < 0.9):
-        seen.append((ds.settings.fit.beta, ds.settings.fit.margin))
+        seen.append((ds.settings.fit.position_step_fraction, ds.settings.fit.margin))
         c = real(ds, 4, seed)
         ok = passes(ds.settings.fit)
         return cds.RolloutCheck(c.n_starts, c.max_linear_m_s, c.linear_limit_m_s if ok else 0.0,
@@ -184,7 +184,7 @@ def test_a_fit_refused_by_the_rollout_check_is_refit_with_gentler_steps_before_i
     monkeypatch.setattr(cds, "check_rollouts", check)
     ds = cds.CoupledDS.fit(demo, cds.DSSettings(check_starts=4))
     assert seen == [(0.5, 0.9), (0.4, 0.9), (0.5, 0.6)]
-    assert (ds.settings.fit.beta, ds.settings.fit.margin) == (0.5, 0.6) and ds.rollout_check.ok
+    assert (ds.settings.fit.position_step_fraction, ds.settings.fit.margin) == (0.5, 0.6) and ds.rollout_check.ok
     seen.clear()
     monkeypatch.setattr(cds, "check_rollouts", lambda ds, n, seed=0: check(ds, n, seed, passes=lambda f: False))
     with pytest.raises(cds.UnsafeModelError, match=r"^fit refused: rollouts .*; refit with β = 0.4: rollouts .*; "
@@ -193,5 +193,6 @@ def test_a_fit_refused_by_the_rollout_check_is_refit_with_gentler_steps_before_i
     assert len(seen) == 3
     seen.clear()  # settings already as gentle as a fallback: no refit with the same settings
     with pytest.raises(cds.UnsafeModelError):
-        cds.CoupledDS.fit(demo, cds.DSSettings(check_starts=4, fit=cds.FitSettings(beta=0.3, margin=0.5)))
+        cds.CoupledDS.fit(demo, cds.DSSettings(check_starts=4,
+                                               fit=cds.FitSettings(position_step_fraction=0.3, margin=0.5)))
     assert seen == [(0.3, 0.5)]

@@ -29,6 +29,23 @@ def _rewrite(src, dst, **changes):
     return dst
 
 
+def test_a_model_saved_with_the_old_beta_keys_loads_them_under_the_new_names(default_ds, tmp_path):
+    import dataclasses
+    import json
+
+    good = save_model(tmp_path / "good.npz", default_ds)
+    settings = dataclasses.asdict(default_ds.settings)
+    del settings["orientation_gain_per_s"], settings["fit"]["position_step_fraction"]
+    del settings["fit"]["orientation_step_fraction"]
+    settings["beta"], settings["fit"]["beta"], settings["fit"]["beta_q"] = -6.5, 0.45, 0.8  # the old keys
+    old = _rewrite(good, tmp_path / "old.npz", settings_json=np.array(json.dumps(settings)))
+    loaded = load_model(old).settings
+    assert loaded.orientation_gain_per_s == -6.5
+    assert (loaded.fit.position_step_fraction, loaded.fit.orientation_step_fraction) == (0.45, 0.8)
+    assert dataclasses.replace(loaded, orientation_gain_per_s=default_ds.settings.orientation_gain_per_s,
+                               fit=default_ds.settings.fit) == default_ds.settings  # the rest unchanged
+
+
 def test_bad_model_files_give_a_clear_error_naming_the_file(default_ds, tmp_path):
     good = save_model(tmp_path / "good.npz", default_ds)
     truncated = tmp_path / "truncated.npz"

@@ -45,7 +45,8 @@ class DSSettings:
         lambda2: transverse gain λ2 of P (λ1 = 1): perturbations are pulled back to the line this
             many times faster than motion along it.
         r0_fraction: r0 as a fraction of ‖x′_1‖: below ~r0 from the goal the speed falls linearly.
-        beta: orientation feedback gain β < 0 (the angle decays at rate ½ γ2 |β| per second).
+        orientation_gain_per_s: the orientation feedback gain β < 0 of ``ω = γ2 β log(e)``, 1/s (the
+            angle decays at rate ½ γ2 |β| per second). (Not the fit's β: ``FitSettings.position_step_fraction``.)
         max_feedback_angular_speed_rad_s: γ2 saturates the feedback term to this speed (rad/s).
         hysteresis: δ of the 180° flip rule (SPEC §2.7), on the scalar part of the error quaternion.
         check_starts: random starts of the fit-time rollout check (:func:`check_rollouts`); 0 skips it.
@@ -55,7 +56,7 @@ class DSSettings:
     n_samples: int = 200
     lambda2: float = 4.0
     r0_fraction: float = 0.03
-    beta: float = -4.0
+    orientation_gain_per_s: float = -4.0
     max_feedback_angular_speed_rad_s: float = 1.5
     hysteresis: float = 0.05
     check_starts: int = 32
@@ -66,7 +67,7 @@ class DSSettings:
             (10 <= self.n_samples <= 5000, "n_samples must be in [10, 5000]"),
             (1.0 <= self.lambda2 <= 50.0, "lambda2 must be in [1, 50]"),
             (0.0 < self.r0_fraction <= 0.5, "r0_fraction must be in (0, 0.5]"),
-            (-50.0 <= self.beta < 0.0, "beta must be negative (and >= -50)"),
+            (-50.0 <= self.orientation_gain_per_s < 0.0, "orientation_gain_per_s must be negative (and >= -50)"),
             (self.max_feedback_angular_speed_rad_s > 0.0, "max_feedback_angular_speed_rad_s must be > 0"),
             (0.0 <= self.hysteresis < 1.0, "hysteresis must be in [0, 1)"),
             (0 <= self.check_starts <= 10000, "check_starts must be in [0, 10000]"),
@@ -195,7 +196,7 @@ class CoupledDS:
         return gamma1[..., None] * px
 
     def _feedback(self, log_e: np.ndarray) -> np.ndarray:
-        fb = self.settings.beta * log_e
+        fb = self.settings.orientation_gain_per_s * log_e
         n = np.linalg.norm(fb, axis=-1, keepdims=True)
         limit = self.settings.max_feedback_angular_speed_rad_s
         return np.where(n > limit, fb * (limit / np.maximum(n, 1e-300)), fb)
@@ -219,7 +220,7 @@ class CoupledDS:
             p1.kind, p1.center, p1.vector, p1.width,
             p2.kind, p2.center, p2.vector, p2.width,
             np.ascontiguousarray(self.P), float(self.v_lat), float(self.lambda1 * self.r0_m),
-            float(self.settings.beta), float(self.settings.max_feedback_angular_speed_rad_s),
+            float(self.settings.orientation_gain_per_s), float(self.settings.max_feedback_angular_speed_rad_s),
         )  # fmt: skip
 
     # ---------------------------------------------------------------------------- rollout
@@ -338,8 +339,8 @@ class UnsafeModelError(ValueError):
 
 #: the refits, in order, when a fit fails the rollout check (each value only if below the settings'):
 #: a smaller β (shorter steps) and a smaller invertibility margin μ (less distortion per step).
-FALLBACK_FITS: tuple[dict[str, float], ...] = ({"beta": 0.4}, {"margin": 0.6})
-_FIT_SYMBOLS = {"beta": "β", "margin": "μ"}
+FALLBACK_FITS: tuple[dict[str, float], ...] = ({"position_step_fraction": 0.4}, {"margin": 0.6})
+_FIT_SYMBOLS = {"position_step_fraction": "β", "margin": "μ"}
 #: starts of the rollout check lie within this many demonstration extents of the goal.
 CHECK_EXTENT_FACTOR = 3.0
 #: linear speed bound: this times the demonstration's peak speed (good fits

@@ -193,8 +193,10 @@ class FitSettings:
 
     Attributes:
         iterations: maximum number of (translation, rotation) step pairs K.
-        beta: fraction of the worst position mismatch corrected per translation step (0, 1).
-        beta_q: fraction of the worst orientation mismatch corrected per rotation step (0, 1].
+        position_step_fraction: β of the fit, the fraction of the worst position mismatch corrected per
+            translation step (0, 1). (Not the DS's feedback gain β: ``DSSettings.orientation_gain_per_s``.)
+        orientation_step_fraction: the fraction of the worst orientation mismatch corrected per rotation
+            step (0, 1].
         margin: μ < 1, ρ_j ≤ μ √(e/2)/‖v_j‖; one translation step then shrinks J_h by at most a
             factor 1 − μ (‖J − I‖ ≤ ρ‖v‖√(2/e)); smaller μ measured in docs/method.md §1(e).
         tol_position: stop when the max position error is below this (fraction of L).
@@ -208,8 +210,8 @@ class FitSettings:
     """
 
     iterations: int = 150
-    beta: float = 0.5
-    beta_q: float = 0.9
+    position_step_fraction: float = 0.5
+    orientation_step_fraction: float = 0.9
     margin: float = 0.9
     tol_position: float = 2e-4
     tol_orientation_rad: float = 2e-3
@@ -220,8 +222,8 @@ class FitSettings:
     def __post_init__(self) -> None:
         checks = [
             (1 <= self.iterations <= 5000, "iterations must be in [1, 5000]"),
-            (0.0 < self.beta < 1.0, "beta must be in (0, 1)"),
-            (0.0 < self.beta_q <= 1.0, "beta_q must be in (0, 1]"),
+            (0.0 < self.position_step_fraction < 1.0, "position_step_fraction must be in (0, 1)"),
+            (0.0 < self.orientation_step_fraction <= 1.0, "orientation_step_fraction must be in (0, 1]"),
             (0.0 < self.margin < 1.0, "margin must be in (0, 1)"),
             (self.tol_position >= 0.0 and self.tol_orientation_rad >= 0.0, "tolerances must be >= 0"),
             (self.max_orientation_gradient > 0.0, "max_orientation_gradient must be > 0"),
@@ -306,7 +308,7 @@ def fit_pose_diffeomorphism(
         if not pos_done:
             m = int(np.argmax(pos_err))
             c = z[m].copy()
-            v = s.beta * (y_t[m] - z[m])
+            v = s.position_step_fraction * (y_t[m] - z[m])
             rho_max = min(s.margin * RHO_V_BOUND / max(float(np.linalg.norm(v)), 1e-300), s.max_width)
             d2 = np.sum((z - c) ** 2, axis=1)
 
@@ -325,7 +327,7 @@ def fit_pose_diffeomorphism(
             n = int(np.argmax(rot_err))
             p = z[n].copy()
             # Canonicalise before the power, or the power rotates the long way round.
-            u = quat.log(quat.mul(tgt_q[n], quat.conj(qc[n]))) * s.beta_q
+            u = quat.log(quat.mul(tgt_q[n], quat.conj(qc[n]))) * s.orientation_step_fraction
             theta = 2.0 * float(np.linalg.norm(u))
             if theta > 1e-12:
                 sigma_max = min(s.max_orientation_gradient / (theta * _GRAD_W_PEAK), s.max_width)

@@ -19,6 +19,9 @@ from coupled_ds_ros.core.demonstration import GraspFrameDemonstration, is_zip_fi
 from coupled_ds_ros.core.diffeomorphism import FitReport, FitSettings, PoseDiffeomorphism
 
 FORMAT_VERSION = 1
+#: settings keys of files written before the renames (old name → new name), still read
+_RENAMED_DS_KEYS = {"beta": "orientation_gain_per_s"}
+_RENAMED_FIT_KEYS = {"beta": "position_step_fraction", "beta_q": "orientation_step_fraction"}
 _PHI_FIELDS = ("kind", "center", "vector", "width")
 _ARRAYS = (
     *(f"phi1_{f}" for f in _PHI_FIELDS),
@@ -91,8 +94,8 @@ def load_model(path: str | Path) -> CoupledDS:
     if version != FORMAT_VERSION:
         raise ModelFileError(f"{path}: model format version {version}, this build reads {FORMAT_VERSION}")
     try:
-        settings_dict = json.loads(str(a["settings_json"]))
-        fit = FitSettings(**settings_dict.pop("fit"))
+        settings_dict = _renamed(json.loads(str(a["settings_json"])), _RENAMED_DS_KEYS)
+        fit = FitSettings(**_renamed(settings_dict.pop("fit"), _RENAMED_FIT_KEYS))
         settings = DSSettings(**settings_dict, fit=fit)
         reports = {k: FitReport(**v) for k, v in json.loads(str(a["reports_json"])).items()}
         phis = [
@@ -122,3 +125,13 @@ def load_model(path: str | Path) -> CoupledDS:
         if phi.invertibility_margin() >= 1.0:
             raise ModelFileError(f"{path}: {n} violates the invertibility bound ρ‖v‖ < √(e/2)")
     return CoupledDS(phis[0], phis[1], P, v_lat, r0, demo, settings, reports)
+
+
+def _renamed(settings: dict, renames: dict[str, str]) -> dict:
+    """``settings`` with the keys of an older file under their current names (a current key wins)."""
+    out = dict(settings)
+    for old, new in renames.items():
+        if old in out:
+            value = out.pop(old)
+            out.setdefault(new, value)
+    return out
