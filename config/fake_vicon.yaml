@@ -27,9 +27,9 @@
     # carried: smooth speed-up and slow-down time [s]
     settle_s: 1.5
     # carried: speed bound [m/s]
-    max_speed_mps: 0.3
+    max_speed_m_s: 0.3
     # carried: angular speed bound [rad/s]
-    max_angular_speed_radps: 1.0
+    max_angular_speed_rad_s: 1.0
     # carried: workspace box half extents around position_m [m]
     half_extent_m: [0.15, 0.2, 0.06]
     # carried: roll and pitch bound [deg]

@@ -45,9 +45,9 @@
     # |norm(q) - 1| above this drops the pose, below it q is normalised
     target.quat_norm_tolerance: 0.05
     # fastest physically possible bottle speed (outlier gate) [m/s]
-    target.max_linear_speed_mps: 3.0
+    target.max_linear_speed_m_s: 3.0
     # fastest physically possible bottle rotation (outlier gate) [rad/s]
-    target.max_angular_speed_radps: 12.0
+    target.max_angular_speed_rad_s: 12.0
     # position jump always allowed between samples (noise) [m]
     target.outlier_slack_m: 0.02
     # rotation jump always allowed between samples (noise) [rad]

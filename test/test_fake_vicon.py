@@ -76,8 +76,8 @@ def test_static_scenario_stays_at_its_pose():
 def test_carried_speeds_are_bounded_and_the_bottle_really_moves(seed):
     m, ts, P, Q = _carried(seed)
     speed, ang_speed = _rates(P, Q)
-    assert speed.max() <= 0.3 * 1.001  # max_speed_mps
-    assert ang_speed.max() <= 1.0 * 1.001  # max_angular_speed_radps
+    assert speed.max() <= 0.3 * 1.001  # max_speed_m_s
+    assert ang_speed.max() <= 1.0 * 1.001  # max_angular_speed_rad_s
     moving = (ts[1:] > m.start_delay_s + m.settle_s) & (ts[1:] < m.rest_time_s - m.settle_s)
     assert speed[moving].mean() > 0.05  # a person carrying it, not a drift
 

@@ -206,7 +206,7 @@ Q_I = quat.IDENTITY
 
 
 def _gate():
-    return OutlierGate(max_speed_mps=2.0, max_angular_speed_radps=6.0, slack_m=0.01, slack_rad=0.05,
+    return OutlierGate(max_speed_m_s=2.0, max_angular_speed_rad_s=6.0, slack_m=0.01, slack_rad=0.05,
                        reacquire_samples=5)
 
 

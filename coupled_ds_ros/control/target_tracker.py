@@ -218,16 +218,16 @@ class OutlierGate:
 
     def __init__(
         self,
-        max_speed_mps: float = 3.0,
-        max_angular_speed_radps: float = 12.0,
+        max_speed_m_s: float = 3.0,
+        max_angular_speed_rad_s: float = 12.0,
         slack_m: float = 0.02,
         slack_rad: float = 0.1,
         reacquire_samples: int = 10,
     ) -> None:
         if reacquire_samples < 2:
             raise ValueError("reacquire_samples must be ≥ 2 (1 would accept every jump)")
-        self.max_speed_mps = float(max_speed_mps)
-        self.max_angular_speed_radps = float(max_angular_speed_radps)
+        self.max_speed_m_s = float(max_speed_m_s)
+        self.max_angular_speed_rad_s = float(max_angular_speed_rad_s)
         self.slack_m = float(slack_m)
         self.slack_rad = float(slack_rad)
         self.reacquire_samples = int(reacquire_samples)
@@ -242,10 +242,10 @@ class OutlierGate:
     def _consistent(self, a: _Sample, t: float, p: np.ndarray, q: np.ndarray) -> bool:
         dt = max(t - a[0], 0.0)
         dp = p - a[1]
-        if math.sqrt(float(dp @ dp)) > self.max_speed_mps * dt + self.slack_m:
+        if math.sqrt(float(dp @ dp)) > self.max_speed_m_s * dt + self.slack_m:
             return False
         dot = min(abs(float(q @ a[2])), 1.0)
-        return 2.0 * math.acos(dot) <= self.max_angular_speed_radps * dt + self.slack_rad
+        return 2.0 * math.acos(dot) <= self.max_angular_speed_rad_s * dt + self.slack_rad
 
     def would_accept(self, t_s: float, p: np.ndarray, q: np.ndarray) -> bool:
         """Whether :meth:`check` would accept this sample (no state change)."""
@@ -389,8 +389,8 @@ class TrackerConfig:
     T_bW: RigidTransform = field(default_factory=RigidTransform.identity)
     T_OG: RigidTransform = field(default_factory=RigidTransform.identity)
     quat_norm_tolerance: float = 0.05
-    max_linear_speed_mps: float = 3.0
-    max_angular_speed_radps: float = 12.0
+    max_linear_speed_m_s: float = 3.0
+    max_angular_speed_rad_s: float = 12.0
     outlier_slack_m: float = 0.02
     outlier_slack_rad: float = 0.1
     reacquire_samples: int = 10
@@ -459,7 +459,7 @@ class TargetTracker:
     def _build(self) -> None:
         c = self.config
         self.gate = OutlierGate(
-            c.max_linear_speed_mps, c.max_angular_speed_radps, c.outlier_slack_m, c.outlier_slack_rad,
+            c.max_linear_speed_m_s, c.max_angular_speed_rad_s, c.outlier_slack_m, c.outlier_slack_rad,
             c.reacquire_samples,
         )
         self.estimator = TwistEstimator(c.twist_cutoff_hz, c.reset_gap_s)

@@ -103,11 +103,11 @@ PARAMS = (
         low=0.0, high=0.5,
     ),
     ParamSpec(
-        "max_linear_speed_mps", 3.0, "fastest physically possible bottle speed (outlier gate)",
+        "max_linear_speed_m_s", 3.0, "fastest physically possible bottle speed (outlier gate)",
         unit="m/s", low=0.01, high=100.0,
     ),
     ParamSpec(
-        "max_angular_speed_radps", 12.0, "fastest physically possible bottle rotation (outlier gate)",
+        "max_angular_speed_rad_s", 12.0, "fastest physically possible bottle rotation (outlier gate)",
         unit="rad/s", low=0.01, high=1000.0,
     ),
     ParamSpec(
@@ -167,8 +167,8 @@ def tracker_config_from(values: dict[str, Any]) -> TrackerConfig:
         ),
         T_OG=RigidTransform(np.array(values["grasp_offset_xyz"]), np.array(values["grasp_offset_quat_wxyz"])),
         quat_norm_tolerance=values["quat_norm_tolerance"],
-        max_linear_speed_mps=values["max_linear_speed_mps"],
-        max_angular_speed_radps=values["max_angular_speed_radps"],
+        max_linear_speed_m_s=values["max_linear_speed_m_s"],
+        max_angular_speed_rad_s=values["max_angular_speed_rad_s"],
         outlier_slack_m=values["outlier_slack_m"],
         outlier_slack_rad=values["outlier_slack_rad"],
         reacquire_samples=values["reacquire_samples"],

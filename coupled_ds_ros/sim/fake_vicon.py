@@ -7,7 +7,7 @@ run repeats exactly and an in-process simulation can ask for the ground truth at
 ``static``      the bottle stands at ``position_m`` / ``quat_wxyz`` (pose of O in the Vicon world W)
 ``carried``     a person picks it up after ``start_delay_s``, carries it for ``carry_duration_s`` (smooth
                 random motion: per axis a sum of 3 sinusoids with random frequencies 0.15–0.5 Hz and
-                phases; speed ≤ ``max_speed_mps``, angular speed ≤ ``max_angular_speed_radps``, inside the
+                phases; speed ≤ ``max_speed_m_s``, angular speed ≤ ``max_angular_speed_rad_s``, inside the
                 box ``position_m ± half_extent_m``, tilt ≤ ``tilt_deg``, yaw ≤ ``yaw_deg``) and puts it
                 down: the motion slows smoothly to rest over ``settle_s`` (and starts up the same way)
 ``occluded``    ``carried`` with gaps of ``occlusion_duration_s`` every ``occlusion_period_s`` from
@@ -123,8 +123,8 @@ class BottleMotion:
         start_delay_s: float = 1.0,
         carry_duration_s: float = 8.0,
         settle_s: float = 1.5,
-        max_speed_mps: float = 0.3,
-        max_angular_speed_radps: float = 1.0,
+        max_speed_m_s: float = 0.3,
+        max_angular_speed_rad_s: float = 1.0,
         half_extent_m: tuple[float, float, float] | list[float] = (0.15, 0.2, 0.06),
         tilt_deg: float = 15.0,
         yaw_deg: float = 45.0,
@@ -180,13 +180,13 @@ class BottleMotion:
         rate_bound = (2.0 * math.pi * self._freq_hz * amp).sum(axis=1)
         lin_bound = float(np.linalg.norm(rate_bound[:3]))
         ang_bound = float(rate_bound[3:].sum())
-        if lin_bound > max_speed_mps:
-            amp[:3] *= max_speed_mps / lin_bound
-        if ang_bound > max_angular_speed_radps:
-            amp[3:] *= max_angular_speed_radps / ang_bound
+        if lin_bound > max_speed_m_s:
+            amp[:3] *= max_speed_m_s / lin_bound
+        if ang_bound > max_angular_speed_rad_s:
+            amp[3:] *= max_angular_speed_rad_s / ang_bound
         self._amp = amp
-        self.max_speed_mps = float(max_speed_mps)
-        self.max_angular_speed_radps = float(max_angular_speed_radps)
+        self.max_speed_m_s = float(max_speed_m_s)
+        self.max_angular_speed_rad_s = float(max_angular_speed_rad_s)
 
     # --------------------------------------------------------------------------------- timing
     @property
@@ -287,8 +287,8 @@ class BottleMotion:
 # =============================================================================== the ROS node
 
 _MOTION_KEYS = (
-    "position_m", "quat_wxyz", "start_delay_s", "carry_duration_s", "settle_s", "max_speed_mps",
-    "max_angular_speed_radps", "half_extent_m", "tilt_deg", "yaw_deg", "bridge", "occlusion_start_s",
+    "position_m", "quat_wxyz", "start_delay_s", "carry_duration_s", "settle_s", "max_speed_m_s",
+    "max_angular_speed_rad_s", "half_extent_m", "tilt_deg", "yaw_deg", "bridge", "occlusion_start_s",
     "occlusion_period_s", "occlusion_duration_s", "noise_sigma_m", "noise_sigma_rad", "teleport_time_s",
     "teleport_offset_m", "teleport_yaw_deg",
 )
@@ -323,9 +323,9 @@ PARAMS = (
     ParamSpec("start_delay_s", 1.0, "carried: time at rest before the pick-up", unit="s", low=0.0, high=1e4),
     ParamSpec("carry_duration_s", 8.0, "carried: time at full pace", unit="s", low=0.0, high=1e4),
     ParamSpec("settle_s", 1.5, "carried: smooth speed-up and slow-down time", unit="s", low=0.0, high=100.0),
-    ParamSpec("max_speed_mps", 0.3, "carried: speed bound", unit="m/s", low=0.0, high=5.0),
+    ParamSpec("max_speed_m_s", 0.3, "carried: speed bound", unit="m/s", low=0.0, high=5.0),
     ParamSpec(
-        "max_angular_speed_radps", 1.0, "carried: angular speed bound", unit="rad/s", low=0.0, high=20.0
+        "max_angular_speed_rad_s", 1.0, "carried: angular speed bound", unit="rad/s", low=0.0, high=20.0
     ),
     ParamSpec(
         "half_extent_m", [0.15, 0.2, 0.06], "carried: workspace box half extents around position_m",
