@@ -24,9 +24,7 @@ from rclpy.node import Node
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
 from coupled_ds_ros.control.loop_stats import LoopStats
 from coupled_ds_ros.control.state import State
-from coupled_ds_ros.core.coupled_ds import CoupledDS
-from coupled_ds_ros.core.demonstration import load_demonstration
-from coupled_ds_ros.core.model_io import load_model
+from coupled_ds_ros.core import CoupledDS, DSSettings, FitSettings, load_demonstration, load_model
 from coupled_ds_ros.paths import config_file
 from coupled_ds_ros.ros import interfaces as io
 from coupled_ds_ros.ros.conversions import fill_twist, pose_to_arrays, twist_to_arrays
@@ -81,9 +79,6 @@ def load_or_fit(values: dict[str, Any]) -> tuple[CoupledDS, str]:
     """The DS from ``model_path``, or fitted to ``demonstration_path`` (default demonstration)."""
     if values["model_path"]:
         return load_model(values["model_path"]), f"model {values['model_path']}"
-    from coupled_ds_ros.core.coupled_ds import DSSettings
-    from coupled_ds_ros.core.diffeomorphism import FitSettings
-
     demo_path = Path(values["demonstration_path"] or config_file("default_demo.csv"))
     ds = CoupledDS.fit(load_demonstration(demo_path), DSSettings(fit=FitSettings(iterations=values["fit_iterations"])))
     return ds, f"fitted to {demo_path} in {ds.fit_reports['phi1'].fit_time_s + ds.fit_reports['phi2'].fit_time_s:.2f} s"
