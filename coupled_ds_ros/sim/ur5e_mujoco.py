@@ -41,7 +41,7 @@ from coupled_ds_ros.ros.conversions import make_pose_stamped
 from coupled_ds_ros.ros.params import DeclaredParams, ParamSpec
 from coupled_ds_ros.ros.runtime import control_timer, spin_until_shutdown
 from coupled_ds_ros.sim.mujoco.carry import static_carry
-from coupled_ds_ros.sim.mujoco.outcome import Criterion, OutcomeMonitor
+from coupled_ds_ros.sim.mujoco.outcome import Criterion, OutcomeMonitor, OutcomePhase
 from coupled_ds_ros.sim.mujoco.scene import STROKE_M
 from coupled_ds_ros.sim.mujoco.trial import TrialSpec, random_trial
 from coupled_ds_ros.sim.mujoco.vicon import VICON_FRAME_ID, ViconModel
@@ -91,7 +91,7 @@ class Ur5eMujoco(Node):
                                 noise_rad=self.spec.vicon_noise_rad, origin_error_m=self.spec.vicon_origin_error_m,
                                 dropouts_s=self.spec.vicon_dropouts_s, seed=self.spec.seed)
         self.monitor = OutcomeMonitor(Criterion(lift_m=self.spec.lift_m))
-        self.phase = "approach"
+        self.phase = OutcomePhase.APPROACH
         self.commands_received = 0
         self.rejected_commands = 0
         self.gripper_close_commands = 0
@@ -143,8 +143,8 @@ class Ur5eMujoco(Node):
             if not self.world.gripper_status().closing:  # a close, not a re-sent one (TopicGripper re-sends)
                 self.gripper_close_commands += 1
             self.world.close_gripper(p["gripper_speed_m_s"], p["gripper_force_n"])
-            if self.phase == "approach":
-                self.phase = "closing"
+            if self.phase is OutcomePhase.APPROACH:
+                self.phase = OutcomePhase.CLOSING
         else:
             self.world.open_gripper(p["gripper_speed_m_s"], p["gripper_force_n"])
 
@@ -174,13 +174,13 @@ class Ur5eMujoco(Node):
         stopped on the bottle, ``holding`` once it then rose less than 0.5 mm in 0.3 s (the lift is over;
         the criterion judges the bottle's rise). ik_node's topic backend cannot tell when the fingers
         stopped, so its lift may start while they still close (then the bottle rises less than the TCP)."""
-        if self.phase != "closing":
-            if self.phase in ("grasped", "lifting") and self._tcp_z_at_grasp is not None:
+        if self.phase is not OutcomePhase.CLOSING:
+            if self.phase in (OutcomePhase.GRASPED, OutcomePhase.LIFTING) and self._tcp_z_at_grasp is not None:
                 now, z = self.world.time_s, float(self.world.tcp_pose()[0][2])
-                if self.phase == "grasped" and z - self._tcp_z_at_grasp > 0.002:
-                    self.phase, self._lift_mark = "lifting", (now, z)
-                elif self.phase == "lifting" and now - self._lift_mark[0] >= 0.3:
-                    self.phase = "holding" if z - self._lift_mark[1] < 0.0005 else "lifting"
+                if self.phase is OutcomePhase.GRASPED and z - self._tcp_z_at_grasp > 0.002:
+                    self.phase, self._lift_mark = OutcomePhase.LIFTING, (now, z)
+                elif self.phase is OutcomePhase.LIFTING and now - self._lift_mark[0] >= 0.3:
+                    self.phase = OutcomePhase.HOLDING if z - self._lift_mark[1] < 0.0005 else OutcomePhase.LIFTING
                     self._lift_mark = (now, z)
             return
         g = self.world.gripper_status()
@@ -190,7 +190,7 @@ class Ur5eMujoco(Node):
             return
         self._still_since = self._still_since if self._still_since is not None else now
         if now - self._still_since >= 0.05:
-            self.phase = "grasped" if g.object_detected else "missed"
+            self.phase = OutcomePhase.GRASPED if g.object_detected else OutcomePhase.MISSED
             self._tcp_z_at_grasp = float(self.world.tcp_pose()[0][2])
 
     # ------------------------------------------------------------------ what a recorder reads

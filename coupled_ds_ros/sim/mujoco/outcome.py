@@ -44,6 +44,20 @@ class Failure(enum.StrEnum):
     TIMED_OUT = "timed_out"
 
 
+class OutcomePhase(enum.StrEnum):
+    """What the runner reports the controller doing, each tick (see :class:`OutcomeMonitor`). A ``StrEnum``
+    like :class:`Failure`: the values are what traces and reports write."""
+
+    APPROACH = "approach"  # before the close command
+    CLOSING = "closing"
+    GRASPED = "grasped"  # the fingers stopped on the bottle
+    LIFTING = "lifting"
+    HOLDING = "holding"  # the lift is done; the hold clock runs
+    RETRY = "retry"  # closed on nothing: opening and backing off before the next approach
+    MISSED = "missed"  # closed on nothing, given up
+    FAULT = "fault"  # the controller stopped for another reason
+
+
 @dataclass(frozen=True)
 class Criterion:
     """Thresholds of the success criterion (see the module docstring)."""
@@ -103,7 +117,7 @@ class OutcomeMonitor:
         if self.failure is None:
             self.failure, self.failure_time_s, self.detail = failure, t, detail
 
-    def update(self, world: PhysicsWorld, phase: str) -> None:
+    def update(self, world: PhysicsWorld, phase: OutcomePhase) -> None:
         """One tick: ``phase`` as in the class docstring."""
         if self.decided:
             return
@@ -120,7 +134,7 @@ class OutcomeMonitor:
         if ratio > 1.0:
             self._fail(t, Failure.UNSAFE, f"joint {int(np.argmax(ratios)) + 1} torque demand {ratio:.2f} × its limit")
             return
-        if phase == "approach":
+        if phase == OutcomePhase.APPROACH:
             touch = world.contacts().robot_n
             self.max_touch_before_close_n = max(self.max_touch_before_close_n, touch)
             if not world.hand_holding:
@@ -132,18 +146,18 @@ class OutcomeMonitor:
             if touch > c.max_touch_n:
                 self._fail(t, Failure.PUSHED_AWAY, f"robot touched the bottle with {touch:.1f} N before the close")
             return
-        if phase == "closing":
+        if phase == OutcomePhase.CLOSING:
             if self.close_time_s is None:
                 self.close_time_s = t
             return
-        if phase == "retry":
+        if phase == OutcomePhase.RETRY:
             if self.close_time_s is not None:  # the first tick after a close on nothing
                 self.missed_closes += 1
                 self.close_time_s = None
             return
-        if phase == "fault":
+        if phase == OutcomePhase.FAULT:
             return
-        if phase == "missed":
+        if phase == OutcomePhase.MISSED:
             self._fail(t, Failure.CLOSED_ON_NOTHING, "the gripper closed without stopping on the bottle")
             return
         p_tcp, q_tcp = world.tcp_pose()
@@ -160,7 +174,7 @@ class OutcomeMonitor:
         if slip > c.max_slip_m:
             self._fail(t, Failure.SLIPPED, f"bottle slipped {slip * 100:.1f} cm in the gripper")
             return
-        if phase == "holding" and self.hold_start_s is None:
+        if phase == OutcomePhase.HOLDING and self.hold_start_s is None:
             if self.rise_m < c.min_rise_fraction * c.lift_m:
                 self._fail(t, Failure.SLIPPED,
                            f"bottle rose {self.rise_m * 100:.1f} cm of a {c.lift_m * 100:.0f} cm lift")
