@@ -289,6 +289,7 @@ def test_a_close_on_nothing_backs_off_retries_and_faults_after_the_last_attempt(
         if entry[2] is State.FAULT:
             break
     assert entry[2] is State.FAULT and "closed on nothing 3 of 3" in entry[3] and arm.sup.phase is Phase.FAULT
+    assert arm.sup.gave_up_grasping
     assert gripper.calls == ["close", "open", "close", "open", "close"]
     assert not np.any(arm.commands[-1])
 
@@ -310,7 +311,7 @@ def test_a_failed_gripper_command_is_a_fault_with_zeros_and_rearm_recovers(kin):
     arm = Arm(kin, gripper=Gripper(ok=False), resume_after_s=0.0)
     converge_target(arm)
     entry = arm.run_until(lambda h: h[2] is State.FAULT)
-    assert "timed out" in entry[3]
+    assert "timed out" in entry[3] and not arm.sup.gave_up_grasping  # a FAULT, but not the missed-grasp one
     ok, message = arm.sup.rearm()
     assert ok and "re-armed" in message
     assert arm.cycle()[2] in (State.TRACKING, State.CONVERGED)

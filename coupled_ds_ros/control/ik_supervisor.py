@@ -197,6 +197,12 @@ class IkSupervisor:
         """What the supervisor does besides following the twist (:class:`Phase`); None = following it."""
         return self._phase
 
+    @property
+    def gave_up_grasping(self) -> bool:
+        """FAULT because the last of ``max_grasp_attempts`` closes ended on nothing (a missed grasp), not for
+        another reason (a failed gripper command, an internal error); until :meth:`rearm`."""
+        return self._phase is Phase.FAULT and self.grasp_attempts >= self.config.max_grasp_attempts
+
     # ------------------------------------------------------------------------------ graph checks
 
     def require_graph_check(self, now_s: float) -> None:

@@ -207,8 +207,7 @@ class Ur5eMujoco(Node):
     @property
     def speed_violations(self) -> int:
         """1 when a joint exceeded the UR's speed limit (the outcome is then ``unsafe``), else 0."""
-        return int(self.monitor.failure is not None and self.monitor.failure.value == "unsafe"
-                   and "speed" in self.monitor.detail)
+        return int(self.monitor.unsafe_joint_speed)
 
     @property
     def gripper_position_rad(self) -> float:

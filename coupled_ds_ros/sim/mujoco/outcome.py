@@ -97,6 +97,8 @@ class OutcomeMonitor:
     max_joint_speed_rad_s: float = 0.0
     max_torque_ratio: float = 0.0
     missed_closes: int = 0
+    #: the failure is ``unsafe`` for a joint speed (not a torque demand) above its limit
+    unsafe_joint_speed: bool = False
     _bottle_in_tcp: np.ndarray | None = None
     _bottle_z_at_grasp: float = 0.0
     _tcp_z_at_grasp: float = 0.0
@@ -129,6 +131,7 @@ class OutcomeMonitor:
         self.max_joint_speed_rad_s = max(self.max_joint_speed_rad_s, speed)
         self.max_torque_ratio = max(self.max_torque_ratio, ratio)
         if speed > c.speed_limit_rad_s * c.speed_tolerance:
+            self.unsafe_joint_speed = True
             self._fail(t, Failure.UNSAFE, f"joint speed {speed:.2f} rad/s > {c.speed_limit_rad_s:.2f}")
             return
         if ratio > 1.0:
