@@ -33,6 +33,7 @@ import numpy as np
 
 from coupled_ds_ros.control.ds_controller import DsController, DsOutput
 from coupled_ds_ros.control.ik_supervisor import IkOutput, IkSupervisor
+from coupled_ds_ros.control.joint_states import JointStateRejection
 from coupled_ds_ros.control.state import State
 from coupled_ds_ros.control.target_monitor import TargetMonitor, TargetStep
 from coupled_ds_ros.control.target_tracker import TrackResult
@@ -125,8 +126,9 @@ class GraspLoop:
             self.ik.on_target_twist(now_s, result.v_grasp_base, result.omega_grasp_base)
         return result
 
-    def on_joint_state(self, now_s: float, names: list[str], positions: list[float], stamp_s: float) -> str | None:
-        """A JointState (rad, merged by name) received at ``now_s``; the reason it was refused, or None."""
+    def on_joint_state(self, now_s: float, names: list[str], positions: list[float],
+                       stamp_s: float) -> JointStateRejection | None:
+        """A JointState (rad, merged by name) received at ``now_s``; why it was refused, or None."""
         return self.ik.on_joint_state(now_s, names, positions, stamp_s)
 
     def on_source_fault(self, reason: str) -> None:

@@ -24,9 +24,7 @@ from rclpy.node import Node
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
 from coupled_ds_ros.control.loop_stats import LoopStats
 from coupled_ds_ros.control.state import State
-from coupled_ds_ros.core.coupled_ds import CoupledDS
-from coupled_ds_ros.core.demonstration import load_demonstration
-from coupled_ds_ros.core.model_io import load_model
+from coupled_ds_ros.core import CoupledDS, DSSettings, FitSettings, load_demonstration, load_model
 from coupled_ds_ros.paths import config_file
 from coupled_ds_ros.ros import interfaces as io
 from coupled_ds_ros.ros.conversions import fill_twist, pose_to_arrays, twist_to_arrays
@@ -81,9 +79,6 @@ def load_or_fit(values: dict[str, Any]) -> tuple[CoupledDS, str]:
     """The DS from ``model_path``, or fitted to ``demonstration_path`` (default demonstration)."""
     if values["model_path"]:
         return load_model(values["model_path"]), f"model {values['model_path']}"
-    from coupled_ds_ros.core.coupled_ds import DSSettings
-    from coupled_ds_ros.core.diffeomorphism import FitSettings
-
     demo_path = Path(values["demonstration_path"] or config_file("default_demo.csv"))
     ds = CoupledDS.fit(load_demonstration(demo_path), DSSettings(fit=FitSettings(iterations=values["fit_iterations"])))
     return ds, f"fitted to {demo_path} in {ds.fit_reports['phi1'].fit_time_s + ds.fit_reports['phi2'].fit_time_s:.2f} s"
@@ -105,7 +100,7 @@ class DsNode(Node):
             ds, source = load_or_fit(self.params.values)
         self.ds = ds
         self.controller = DsController(ds, DsConfig.from_values(self.params.values))
-        if reason := check_compiled_tick(self.controller._evaluate, self.params["rate_hz"], self.get_logger()):
+        if reason := check_compiled_tick(self.controller.evaluator, self.params["rate_hz"], self.get_logger()):
             raise ValueError(reason)
         self.get_logger().info(
             f"DS {source}: Φ1 {ds.phi1.n_steps} steps, Φ2 {ds.phi2.n_steps} steps, "

@@ -108,7 +108,7 @@ class GraspController(Node):
         if ds is None:
             ds, source = dsn.load_or_fit(dv)
         ds_controller = DsController(ds, DsConfig.from_values(dv))
-        if reason := check_compiled_tick(ds_controller._evaluate, v["rate_hz"], self.get_logger()):
+        if reason := check_compiled_tick(ds_controller.evaluator, v["rate_hz"], self.get_logger()):
             raise ValueError(reason)
         kin = ikp.kinematics_from(iv, *ikp.configured_urdf(iv))
         self._gripper_pub = self.create_publisher(Float64MultiArray, iv["gripper_topic"], io.command_qos())
