@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +25,7 @@ from rclpy.node import Node
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
 from coupled_ds_ros.control.loop_stats import LoopStats
 from coupled_ds_ros.control.state import State
-from coupled_ds_ros.core import CoupledDS, DSSettings, FitSettings, load_demonstration, load_model
+from coupled_ds_ros.core import CoupledDS, DSSettings, FitSettings, load_model
 from coupled_ds_ros.paths import config_file
 from coupled_ds_ros.ros import interfaces as io
 from coupled_ds_ros.ros.conversions import fill_twist, pose_to_arrays, twist_to_arrays
@@ -75,13 +76,16 @@ PARAMS = (
 )
 
 
-def load_or_fit(values: dict[str, Any]) -> tuple[CoupledDS, str]:
-    """The DS from ``model_path``, or fitted to ``demonstration_path`` (default demonstration)."""
+def load_or_fit(values: dict[str, Any], warn: Callable[[str], None] = print) -> tuple[CoupledDS, str]:
+    """The DS from ``model_path``, or fitted to ``demonstration_path`` (default demonstration) once and then
+    loaded from the model cache (:mod:`coupled_ds_ros.core.model_cache`); ``warn`` gets cache problems."""
     if values["model_path"]:
         return load_model(values["model_path"]), f"model {values['model_path']}"
+    from coupled_ds_ros.core.model_cache import fit_cached
+
     demo_path = Path(values["demonstration_path"] or config_file("default_demo.csv"))
-    ds = CoupledDS.fit(load_demonstration(demo_path), DSSettings(fit=FitSettings(iterations=values["fit_iterations"])))
-    return ds, f"fitted to {demo_path} in {ds.fit_reports['phi1'].fit_time_s + ds.fit_reports['phi2'].fit_time_s:.2f} s"
+    return fit_cached(demo_path, DSSettings(fit=FitSettings(iterations=values["fit_iterations"])), warn=warn)
+
 
 def _validate(values: dict[str, Any]) -> str | None:
     return None if values["base_frame"] else "base_frame must not be empty"
@@ -97,7 +101,7 @@ class DsNode(Node):
         self.params = DeclaredParams(self, PARAMS, validate=_validate, on_change=self._on_params_changed)
         source = "given in-process"
         if ds is None:
-            ds, source = load_or_fit(self.params.values)
+            ds, source = load_or_fit(self.params.values, self.get_logger().warning)
         self.ds = ds
         self.controller = DsController(ds, DsConfig.from_values(self.params.values))
         if reason := check_compiled_tick(self.controller.evaluator, self.params["rate_hz"], self.get_logger()):

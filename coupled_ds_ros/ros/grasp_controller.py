@@ -106,7 +106,7 @@ class GraspController(Node):
         tv, dv, iv = _section(v, "target"), _section(v, "ds"), _section(v, "ik")
         source = "given in-process"
         if ds is None:
-            ds, source = dsn.load_or_fit(dv)
+            ds, source = dsn.load_or_fit(dv, self.get_logger().warning)
         ds_controller = DsController(ds, DsConfig.from_values(dv))
         if reason := check_compiled_tick(ds_controller.evaluator, v["rate_hz"], self.get_logger()):
             raise ValueError(reason)
