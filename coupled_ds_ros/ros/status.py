@@ -14,6 +14,7 @@ In a node, one line::
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -25,6 +26,11 @@ from coupled_ds_ros.ros.interfaces import STATUS_TOPIC
 
 if TYPE_CHECKING:
     from rclpy.node import Node
+
+#: states that load or a noisy input can enter and leave many times a minute: logged once per episode
+TRANSIENT_STATES = frozenset({"STALE_INPUT", "HOLD"})
+#: a transient episode still going on after this long (s) is logged at once, not only when it ends
+EPISODE_LOG_AFTER_S = 0.5
 
 
 def status_qos() -> QoSProfile:
@@ -72,6 +78,8 @@ class StatusReporter:
         self.state: str | None = None
         self.reason = ""
         self.changes = 0
+        self.episodes: dict[str, int] = {}  # transient state → episodes so far
+        self._episode: tuple[str, float, str, bool] | None = None  # (from, start s, reason, start logged)
         if initial is not None:
             self.set(initial, initial_reason)
 
@@ -80,30 +88,55 @@ class StatusReporter:
         """The resolved name of the status topic (e.g. ``/robot1/ik_node/status``)."""
         return self._pub.topic_name
 
-    def set(self, state: str, reason: str = "", level: bytes | None = None) -> bool:
-        """Record the state; publish and log only when the state changes. Returns whether it changed.
+    def set(self, state: str, reason: str = "", level: bytes | None = None, now_s: float | None = None) -> bool:
+        """Record the state; publish only when the state changes. Returns whether it changed.
 
         A new reason with the same state updates the diagnostics message without publishing ``~/status``.
+        Logging: a change is logged at once ("A → B: reason"), except into a transient state
+        (:data:`TRANSIENT_STATES`: STALE_INPUT, HOLD), which load or noise can flip many times a minute: such
+        an episode is logged once, when it ends, with its duration and count ("STALE_INPUT for 0.012 s
+        (episode 5): reason → TRACKING"), or at once if it lasts longer than :data:`EPISODE_LOG_AFTER_S`.
+        ``now_s``: the caller's clock (s; default ``time.monotonic()``).
         """
-        self.reason = reason
+        now = time.monotonic() if now_s is None else now_s
         self.diagnostics.set(state, reason, level)
         if state == self.state:
+            self.reason = reason
+            if self._episode is not None and not self._episode[3] and now - self._episode[1] > EPISODE_LOG_AFTER_S:
+                prev, start, first_reason, _ = self._episode
+                self._episode = (prev, start, first_reason, True)
+                self._emit(f"{prev} → {state}: {first_reason} (for {now - start:.2f} s so far, episode "
+                           f"{self.episodes[state]})", level, state)
             return False
         previous, self.state = self.state, state
         self.changes += 1
         self._pub.publish(String(data=state))
-        if self._log:
+        if self._episode is not None:  # a transient episode ends
+            _, start, first_reason, logged = self._episode
+            self._episode = None
+            text = f"{previous} for {now - start:.3f} s (episode {self.episodes[previous]})"
+            text += f": {first_reason} → {state}" if first_reason else f" → {state}"
+            self._emit(text + (f": {reason}" if reason else ""), level, state if logged else previous)
+        elif state not in TRANSIENT_STATES or previous is None:
             text = f"{previous} → {state}" if previous is not None else state
-            text += f": {reason}" if reason else ""
-            severity = level if level is not None else level_for_state(state)
-            logger = self._node.get_logger()
-            if severity == ERROR:
-                logger.error(text)
-            elif severity == WARN:
-                logger.warning(text)
-            else:
-                logger.info(text)
+            self._emit(text + (f": {reason}" if reason else ""), level, state)
+        if state in TRANSIENT_STATES and previous is not None:
+            self.episodes[state] = self.episodes.get(state, 0) + 1
+            self._episode = (previous, now, reason, False)
+        self.reason = reason
         return True
+
+    def _emit(self, text: str, level: bytes | None, state: str) -> None:
+        if not self._log:
+            return
+        severity = level if level is not None else level_for_state(state)
+        logger = self._node.get_logger()
+        if severity == ERROR:
+            logger.error(text)
+        elif severity == WARN:
+            logger.warning(text)
+        else:
+            logger.info(text)
 
     def values(self, values: Mapping[str, Any]) -> None:
         """Merge key-values into the diagnostics (kept until overwritten)."""
