@@ -18,11 +18,6 @@ def test_two_publishers_on_an_input_are_refused_naming_both_nodes():
     assert "2 publishers on /coupled_ds/twist" in reason and "/ds_node" in reason and "/teleop" in reason
 
 
-def test_two_writers_of_nodes_with_one_name_are_two_sources():
-    reason = guard().check(0.0, {"/coupled_ds/twist": ["/ds_node", "/ds_node"]})  # a second ds_node started
-    assert "2 publishers on /coupled_ds/twist" in reason
-
-
 def test_one_publisher_and_an_allowed_extra_are_fine():
     g = guard(allowed=["/rosbag2_player"])
     assert g.check(0.0, {"/coupled_ds/twist": ["/ds_node"]}) == ""

@@ -51,28 +51,45 @@ def test_graph_guard_checks_the_graph_on_the_first_message_after_a_new_writer_ma
     guard._matched = {"/coupled_ds/twist": 1}
     calls = []
     guard.check = lambda: calls.append(1) or ""
-    guard.reason = ""
     sub = _FakeSub("/coupled_ds/twist", 1)
-    assert guard.on_message(sub)  # one writer: handed on, no graph query per message
-    assert calls == []
+    guard.on_message(sub)
+    assert calls == []  # one writer: no graph query per message
     sub.matched = 2
     guard.on_message(sub)
     guard.on_message(sub)
     assert calls == [1]  # checked once when the second writer matched, not at every message
 
 
-def test_the_message_that_reveals_a_second_writer_is_not_handed_on():
+class _FakeGraphNode:
+    """The graph calls GraphGuard.publishers makes: writers per topic and the graph's node names."""
+
+    def __init__(self, writers: list[tuple[str, str]], nodes: list[tuple[str, str]]) -> None:
+        self.writers, self.nodes = writers, nodes
+
+    def get_publishers_info_by_topic(self, topic: str):
+        from types import SimpleNamespace
+
+        return [SimpleNamespace(node_name=n, node_namespace=ns) for n, ns in self.writers]
+
+    def get_node_names_and_namespaces(self):
+        return self.nodes
+
+
+def _publishers(writers, nodes) -> list[str]:
+    from coupled_ds_ros.control.sources import SourceGuard
     from coupled_ds_ros.ros.graph_guard import GraphGuard
 
     guard = GraphGuard.__new__(GraphGuard)
-    guard._matched = {"/coupled_ds/twist": 1}
-    guard.reason = ""
+    guard._node = _FakeGraphNode(writers, nodes)
+    guard.guard = SourceGuard(["/coupled_ds/twist"], [], "/ik_node")
+    return guard.publishers()["/coupled_ds/twist"]
 
-    def check() -> str:
-        guard.reason = "2 publishers on /coupled_ds/twist: /ds_node, /ds_node"
-        return guard.reason
 
-    guard.check = check
-    sub = _FakeSub("/coupled_ds/twist", 2)
-    assert not guard.on_message(sub)  # the intruder's first message is dropped
-    assert not guard.on_message(sub)  # and every one while the second source is known
+def test_two_nodes_that_share_a_name_are_two_sources_one_node_with_two_writers_is_one():
+    from coupled_ds_ros.control.sources import SourceGuard
+
+    check = SourceGuard(["/coupled_ds/twist"], [], "/ik_node").check
+    one_node = _publishers([("ds_node", "/"), ("ds_node", "/")], [("ds_node", "/"), ("ik_node", "/")])
+    assert check(0.0, {"/coupled_ds/twist": one_node}) == ""  # one node, two QoS
+    two_nodes = _publishers([("ds_node", "/"), ("ds_node", "/")], [("ds_node", "/"), ("ds_node", "/")])
+    assert "2 publishers on /coupled_ds/twist" in check(0.0, {"/coupled_ds/twist": two_nodes})

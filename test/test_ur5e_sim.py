@@ -16,6 +16,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from coupled_ds_ros.control.gripper import ROBOTIQ_2F85_CLOSED_RAD
+from coupled_ds_ros.control.ik_supervisor import TICK_GAP_PERIODS
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES
 from coupled_ds_ros.paths import config_file
@@ -346,7 +347,9 @@ def test_a_protective_stop_gives_hold_and_the_resume_never_jumps_above_the_accel
         assert sim.set_parameters([Parameter("protective_stop", value=False)])[0].successful
         assert spin_until(lambda: status[-1] in ("TRACKING", "CONVERGED") and len(commands) > held + 200, 20.0)
         after = np.array(commands[held - 1:])
-        assert np.abs(np.diff(after, axis=0)).max() <= step * 1.0001  # a ramp: never more than one step
+        # a ramp: the limiter steps by the time since its last tick, capped at TICK_GAP_PERIODS periods
+        # (test_ik_timing checks the step against the elapsed time on a fake clock)
+        assert np.abs(np.diff(after, axis=0)).max() <= TICK_GAP_PERIODS * step * 1.0001
         assert np.abs(after[-1]).max() > 0.01  # and the arm moves again
     finally:
         executor.shutdown(timeout_sec=1.0)

@@ -38,11 +38,12 @@ controller must not find a stale speed when it resumes).
 
 **Time.** Everything that depends on the rate uses the time measured since the last :meth:`step` (the
 ``now_s`` the caller passes), not ``1 / rate_hz``: the acceleration limit, the position-mode integration,
-the HOLD probe, the stop ramp. A step later than ``TICK_GAP_PERIODS`` periods after the last one is a gap
+the stop ramp. A step later than ``TICK_GAP_PERIODS`` periods after the last one is a gap
 (the process was starved or stopped): the acceleration limiter then restarts from what the arm does now
 (its measured joint velocity, joint by joint never above the command stored before the gap nor of the
 other sign: a push or a noisy estimate must not become a command), and the elapsed time counted toward
-the acceleration step is capped at ``TICK_GAP_PERIODS`` periods.
+the acceleration step is capped at ``TICK_GAP_PERIODS`` periods. The HOLD probe is the exception: its command
+is bounded by one period's acceleration step, as the arm finds it at once when it resumes.
 
 **Graph.** The node feeds every check of the ROS graph (:meth:`IkSupervisor.on_graph_check`): a second
 source on an input or another publisher on the command topic is FAULT with a ramped stop. A node that
@@ -521,7 +522,9 @@ class IkSupervisor:
             self.follow.reset()
             return None  # the limiter ramps from the probe's speed
         qdot = self._move(self.joints.q_rad, self._twist)
-        step = self.controller.config.joint_accel_limit_rad_s2 * self.dt_s
+        # one robot control period, not the time since our last tick: the arm finds this command at once
+        # when it resumes, whenever that is
+        step = self.controller.config.joint_accel_limit_rad_s2 / self.config.rate_hz
         peak = float(np.abs(qdot).max())
         if peak > step:
             qdot *= step / peak

@@ -5,8 +5,8 @@ topic or a second ``ik_node`` on the command topic each steer the arm somewhere 
 their messages are simply mixed in. So each node lists, once a second (the ROS side asks the graph with
 ``get_publishers_info_by_topic``), the publishers of each guarded topic and hands them here:
 
-- an **input** topic may have at most one writer (besides the ``allowed`` node names, e.g. a bag player),
-  counted per writer: two nodes of one name are two sources;
+- an **input** topic may have at most one publisher (besides the ``allowed`` node names, e.g. a bag player);
+  the ROS side names the writers of nodes that share one name apart (:mod:`coupled_ds_ros.ros.graph_guard`);
 - an **output** topic may have no publisher but this node (two IK nodes interleave commands);
 
 otherwise :meth:`SourceGuard.check` returns the reason naming the nodes, and the node goes to FAULT with zeros
@@ -44,11 +44,9 @@ class SourceGuard:
         """Feed ``{topic: [publisher node names]}`` at ``now_s`` (s); returns the active reason ('' = clean)."""
         problems = []
         for topic in self.inputs:
-            # Writers are counted, not node names: a second node started under the same name (a second
-            # ds_node, an anonymous tool) is a second source all the same.
-            writers = [n for n in publishers.get(topic, []) if n not in self.allowed]
-            if len(writers) > 1:
-                problems.append(f"{len(writers)} publishers on {topic}: {', '.join(sorted(writers))}")
+            nodes = {n for n in publishers.get(topic, []) if n not in self.allowed}
+            if len(nodes) > 1:  # several writers of one node (e.g. two QoS) are one source
+                problems.append(f"{len(nodes)} publishers on {topic}: {', '.join(sorted(nodes))}")
         for topic in self.outputs:
             others = {n for n in publishers.get(topic, []) if n != self.own_name and n not in self.allowed}
             if others:

@@ -10,10 +10,12 @@ Between two checks, every message on a guarded input first asks its subscription
 is matched with (``Subscription.get_publisher_count()``, under a microsecond): when that rose since the
 last check, the graph is checked at once. A second publisher is matched before its first message can
 arrive, so it is refused on its first message, not up to a period later (a spoofed 2.9 m/s twist moved
-the TCP 15.6 mm during the 0.54 s a timer-only check took to see it), and while a second source is known
-no message of that input is handed on (the first foreign message included). Writers are counted, not node
-names: a second node that has the same name as the first is a second source too. Outputs
-cannot be watched that way (writers do not match writers): their publisher count is polled every
+the TCP 15.6 mm during the 0.54 s a timer-only check took to see it): the verdict reaches the control
+object before the message that revealed it, which the control object then refuses (counted as an untrusted
+source) like every one after it while the second source is known. A source is a node (two
+writers of one node, e.g. two QoS, are one), but the writers of two nodes that share a name are named apart
+(:meth:`GraphGuard.publishers`): a second ds_node started by mistake is a second source. Outputs cannot be
+watched that way (writers do not match writers): their publisher count is polled every
 :data:`OUTPUT_POLL_S` (``count_publishers``, a few microseconds), and a second one triggers the check.
 
 At start-up a node has not yet discovered the others: with ``settle_s`` one check runs that long after
@@ -23,6 +25,7 @@ commands nothing until such a check has run (ik_node's ``startup_graph_wait_s``)
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Iterable
 
 from rclpy.node import Node
@@ -92,21 +95,18 @@ class GraphGuard:
             sub._graph_guard_inner = inner
 
             def callback(msg: object, sub: object = sub, inner: Callable[[object], None] = inner) -> None:
-                if self.on_message(sub):
-                    inner(msg)
+                self.on_message(sub)  # first: the verdict reaches the control object before the message does
+                inner(msg)
 
             sub.callback = callback
 
-    def on_message(self, subscription: object) -> bool:
-        """A message arrived on a guarded input: check the graph now if more writers are matched than before.
-        Whether to hand the message on: not while a second source is known (the message that revealed it may
-        be the intruder's own)."""
+    def on_message(self, subscription: object) -> None:
+        """A message arrived on a guarded input: check the graph now if more writers are matched than before."""
         topic = subscription.topic_name
         n = subscription.get_publisher_count()
         if n > self._matched.get(topic, 1):
             self.check()
             self._matched[topic] = n
-        return not self.reason
 
     def _unnamed_writers(self, publishers: dict[str, list[str]]) -> dict[str, int]:
         """Writers matched by this node's subscriptions beyond the publishers the graph names, per input."""
@@ -127,11 +127,29 @@ class GraphGuard:
         self._timer = self._out_timer = self._settle_timer = None
 
     def publishers(self) -> dict[str, list[str]]:
-        """``{topic: [publisher node names]}`` for every guarded topic, from the graph now."""
+        """``{topic: [publisher node names]}`` for every guarded topic, from the graph now.
+
+        Several writers of one node are one source (SourceGuard names each node once), but ROS 2 lets two
+        nodes share a name (a second ds_node started by mistake): where several nodes of the graph have
+        the name of a topic's writers and it has more than one writer of that name, each writer gets a
+        name of its own (``/ds_node [writer 2 of 2, 2 nodes have this name]``)."""
         out = {}
+        nodes_named: Counter[str] | None = None
         for topic in (*self.guard.inputs, *self.guard.outputs):
-            infos = self._node.get_publishers_info_by_topic(topic)
-            out[topic] = [_qualified(i.node_namespace, i.node_name) for i in infos]
+            names = [_qualified(i.node_namespace, i.node_name) for i in self._node.get_publishers_info_by_topic(topic)]
+            writers = Counter(names)
+            if any(k > 1 for k in writers.values()):
+                if nodes_named is None:
+                    nodes_named = Counter(_qualified(ns, n) for n, ns in self._node.get_node_names_and_namespaces())
+                seen: Counter[str] = Counter()
+                labelled = []
+                for n in names:
+                    if writers[n] > 1 and nodes_named[n] > 1:
+                        seen[n] += 1
+                        n = f"{n} [writer {seen[n]} of {writers[n]}, {nodes_named[n]} nodes have this name]"
+                    labelled.append(n)
+                names = labelled
+            out[topic] = names
         return out
 
     def check(self) -> str:
