@@ -830,6 +830,8 @@ def catalogue() -> list[Case]:
     cases += [
         Case("kill_ds_node", "Processes", processes.kill_ds_node_case, quick=True, in_process=False),
         Case("kill_ik_node", "Processes", processes.kill_ik_node_case, quick=True, in_process=False),
+        *(Case(f"kill_ds_node_ik_starved_{round(share * 100)}", "Processes",
+               processes.starved_kill_ds_node_case(share), in_process=False) for share in (0.4, 0.2)),
     ]
     from faults import untrusted
 

@@ -2,6 +2,9 @@
 
 - :func:`kill_ds_node_case`: SIGKILL ds_node mid-motion → ik_node must command zeros within its
   ``command_timeout_s``; restart ds_node → motion resumes and the grasp completes.
+- :func:`starved_kill_ds_node_case`: the same with ik_node given a fraction of the wall clock
+  (:class:`Starver`: SIGSTOP / SIGCONT in a duty cycle, as on a robot PC whose cores are taken): the stop
+  must still end within ``command_timeout_s + max_stop_time_s`` of wall time, by the arm's stamps.
 - :func:`kill_ik_node_case`: SIGTERM ik_node mid-motion → zeros published before it exits (the
   shutdown path); restart it; SIGKILL it mid-motion → nothing can publish zeros: the simulated
   forward velocity controller keeps the last command until ur5e_sim's ``command_watchdog_s``. The
@@ -15,6 +18,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -213,6 +217,85 @@ def kill_ds_node_case(ctx: Any, ds: CoupledDS) -> Outcome:
         if bad:
             out.failures.append(f"unclean exit on SIGTERM: {bad}")
     return out
+
+
+class Starver:
+    """Gives a process ``share`` of the wall clock: SIGSTOP for ``(1 − share)·period_s``, SIGCONT for
+    ``share·period_s``, in a thread, until :meth:`stop` (which leaves the process running)."""
+
+    def __init__(self, pid: int, share: float, period_s: float = 0.01) -> None:
+        self.pid, self.share, self.period_s = pid, share, period_s
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="starver", daemon=True)
+
+    def _run(self) -> None:
+        run_s, stop_s = self.share * self.period_s, (1.0 - self.share) * self.period_s
+        while not self._done.is_set():
+            try:
+                os.kill(self.pid, signal.SIGSTOP)
+                time.sleep(stop_s)
+                os.kill(self.pid, signal.SIGCONT)
+            except ProcessLookupError:
+                return
+            time.sleep(run_s)
+
+    def __enter__(self) -> Starver:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._done.set()
+        self._thread.join(timeout=1.0)
+        try:
+            os.kill(self.pid, signal.SIGCONT)
+        except ProcessLookupError:
+            pass
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def starved_kill_ds_node_case(share: float) -> Callable[[Any, CoupledDS], Outcome]:
+    """SIGKILL ds_node mid-motion while ik_node gets ``share`` of the wall clock."""
+
+    def run_case(ctx: Any, ds: CoupledDS) -> Outcome:
+        name = f"kill_ds_node_ik_starved_{round(share * 100)}"
+        out = Outcome(name, "Processes", repro=f"python faults/run.py --case {name}",
+                      notes=f"ik_node given {share:.0%} of the wall clock (SIGSTOP/SIGCONT every 10 ms), then "
+                            "SIGKILL ds_node mid-motion")  # fmt: skip
+        # the twist goes stale after command_timeout_s, the ramp ends max_stop_time_s later (0.3 s, ik_node's
+        # default), in wall time however late the starved ticks come; one stop of the duty cycle may delay
+        # the first stale tick
+        bound_s = IK_COMMAND_TIMEOUT_S + 0.3 + 0.01 + SLACK_S
+        with tempfile.TemporaryDirectory(prefix="faults_starved_") as tmp:
+            loop = Loop(ds, Path(tmp))
+            try:
+                loop.start_all()
+                if not loop.wait_moving(0.3, STARTUP_TIMEOUT_S):
+                    out.failures.append(f"the arm never moved: ik_node log:\n{loop.log_tail('ik_node')}")
+                    return out
+                out.injections = 1
+                with Starver(loop.procs["ik_node"].pid, share):
+                    loop.spin_for(1.0)  # starved while tracking
+                    if not loop.recorder.moving(0.05):
+                        out.failures.append("invalid run: the starved arm stopped before the kill")
+                    t_kill_epoch = time.time()
+                    loop.signal("ds_node", signal.SIGKILL)
+                    loop.spin_for(1.5)
+                t_zero = loop.recorder.arm_stopped_after_s(t_kill_epoch)
+                out.time_to_zero_s, out.zero_bound_s = t_zero, bound_s
+                if t_zero is None or t_zero > bound_s:
+                    out.failures.append(f"the arm stopped {t_zero} s after the kill by its stamps (bound "
+                                        f"{bound_s:.3f} s) with ik_node at {share:.0%} of the clock")
+                out.max_joint_speed_rad_s = loop.recorder.max_joint_speed_rad_s()
+                out.non_finite = loop.recorder.commands.non_finite_count()
+                out.safe = int(not out.failures)
+                out.task_completed = not out.failures  # the task here is the stop
+            finally:
+                loop.close()
+        return out
+
+    return run_case
 
 
 def kill_ik_node_case(ctx: Any, ds: CoupledDS) -> Outcome:
