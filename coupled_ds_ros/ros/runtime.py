@@ -25,8 +25,10 @@ if TYPE_CHECKING:  # rclpy is imported where it is used: warm_compiled_kernels r
 
 # A tick may take at most this share of the control period (the rest: messages, IK, the executor).
 TICK_BUDGET_FRACTION = 0.5
-# Longest wait for DDS teardown after the zeros are out (see spin_until_shutdown).
-TEARDOWN_TIMEOUT_S = 5.0
+# Longest wait for DDS teardown after the stop ramp is out (see spin_until_shutdown). Below launch's
+# sigterm_timeout (5 s from its SIGINT): spin exit (≤ 0.1 s) + the stop ramp (≤ max_stop_time_s, 0.3 s by
+# default) + this stays under it, so a slow teardown never shows as launch escalating to SIGTERM.
+TEARDOWN_TIMEOUT_S = 3.0
 
 
 class _Logger(Protocol):
