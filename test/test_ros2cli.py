@@ -209,6 +209,39 @@ def test_ros2_launch_by_package_name_grasps_and_one_ctrl_c_ends_every_node_clean
     assert commands and commands[-1] == [0.0] * 6, f"last command {commands[-1:]}"
 
 
+@needs_ros2launch
+def test_one_ctrl_c_mid_approach_with_both_cores_busy_ends_every_process_cleanly_within_launchs_timeouts(
+        ros_context, tmp_path):
+    """Ctrl-C while the arm moves, two busy loops taking both cores: no process needs launch's SIGTERM, each
+    exits 0, the arm's last command is zero."""
+    probe = Node("launch_probe", context=ros_context)
+    commands: list[list[float]] = []
+    probe.create_subscription(Float64MultiArray, "/forward_velocity_controller/commands",
+                              lambda m: commands.append(list(m.data)), command_qos(100))  # fmt: skip
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(probe)
+    proc, log = _launch(tmp_path, "launch_busy", "sim:=true")
+    busy: list[subprocess.Popen] = []
+    try:
+        moving = _spin_until(ex, lambda: bool(commands) and max(abs(v) for v in commands[-1]) > 0.05,
+                             {"ros2 launch": proc}, {"ros2 launch": log})  # fmt: skip
+        assert moving, f"the arm never moved; log: {log.read_text()[-3000:]}"
+        busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+        for _ in range(20):
+            ex.spin_once(timeout_sec=0.05)
+        _ctrl_c_once(proc, ex)
+    finally:
+        for b in busy:
+            b.kill()
+            b.wait()
+        _stop([proc])
+        ex.shutdown()
+        probe.destroy_node()
+    _assert_every_process_finished_cleanly(proc, log, LAUNCHED)
+    assert "escalating to 'SIGTERM'" not in log.read_text()
+    assert commands and commands[-1] == [0.0] * 6, f"last command {commands[-1:]}"
+
+
 def test_ros2_launch_composed_runs_grasp_controller_alone_to_a_grasp_and_stops_on_ctrl_c(ros_context, tmp_path):
     """composed:=true: grasp_controller instead of the three nodes, with its generated parameter file."""
     probe = Node("launch_probe", context=ros_context)
