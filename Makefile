@@ -26,7 +26,7 @@ ENV_VARS := AMENT_PREFIX_PATH RMW_IMPLEMENTATION ROS_AUTOMATIC_DISCOVERY_RANGE R
 
 setup: $(STAMP)
 
-$(STAMP): requirements.txt benchmarks/requirements.txt setup.py package.xml
+$(STAMP): requirements.txt benchmarks/requirements.txt setup.py package.xml $(wildcard interfaces/*/msg/*.msg)
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip 'setuptools<80' wheel
 	$(PY) -m pip install -q -r requirements.txt -r benchmarks/requirements.txt
@@ -36,7 +36,7 @@ $(STAMP): requirements.txt benchmarks/requirements.txt setup.py package.xml
 	if [ -d ../shared/ros2-cli-tools ]; then bash ../shared/ros2-cli-tools/install.sh $(abspath $(PY)); fi
 	# numba compiles for this checkout's path now, not on ds_node's first tick
 	$(PY) -c 'from coupled_ds_ros.ros.runtime import warm_compiled_kernels as w; print(w())'
-	$(PY) scripts/build_control_msgs.py $(VENV)
+	$(PY) scripts/build_interfaces.py $(VENV)   # control_msgs (not on PyPI) and coupled_ds_msgs
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -22,7 +22,7 @@ from coupled_ds_ros.sim.fake_gripper_action import (
 )
 
 # No skip: without control_msgs (make setup builds it) these tests must fail, not vanish.
-assert control_msgs_available(), "control_msgs is not importable: run `python scripts/build_control_msgs.py .venv`"
+assert control_msgs_available(), "control_msgs is not importable: run `python scripts/build_interfaces.py .venv`"
 from control_msgs.action import GripperCommand  # noqa: E402
 
 # ------------------------------------------------------------------ controller logic, no DDS
@@ -200,7 +200,7 @@ def test_the_built_control_msgs_has_the_type_hash_of_a_real_jazzy_install():
     from ament_index_python.packages import get_package_share_directory
 
     spec = importlib.util.spec_from_file_location(
-        "build_control_msgs", Path(__file__).resolve().parent.parent / "scripts" / "build_control_msgs.py")
+        "build_interfaces", Path(__file__).resolve().parent.parent / "scripts" / "build_interfaces.py")
     build = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(build)
     share = Path(get_package_share_directory("control_msgs")).parent

@@ -107,3 +107,35 @@ def test_levels_and_value_formatting_follow_the_state_machine():
     assert format_value(0.1234567891) == "0.123457"
     assert format_value(True) == "true"
     assert format_value([1.0, 2.5]) == "1, 2.5"
+
+
+def test_the_typed_state_carries_the_state_reason_input_ages_and_grasp_gate_to_a_late_subscriber(nodes):
+    from coupled_ds_msgs.msg import NodeState
+
+    make, ex = nodes
+    node = make("ik_node", "/robot3")
+    gate = {"position_error_m": 0.004, "position_tolerance_m": 0.005, "orientation_error_rad": 0.01,
+            "orientation_tolerance_rad": 0.05, "dwell_s": 0.2, "target_at_rest": True, "gripper_busy": False}
+    status = StatusReporter(node, "ur5e", initial="WAITING_FOR_TARGET",
+                            input_ages=lambda: {"joint_states": 0.002, "twist": float("inf")},
+                            grasp_gate=lambda: gate)  # fmt: skip
+    status.set("STALE_INPUT", "twist older than 0.1 s")
+    probe = make("late_probe")
+    got: list = []
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    probe.create_subscription(NodeState, "/robot3/ik_node/state", got.append, latched)
+    assert _spin_until(ex, lambda: bool(got)), "a late transient-local subscriber received no NodeState"
+    msg = got[-1]
+    assert msg.state == NodeState.STALE_INPUT and msg.state_name == "STALE_INPUT"
+    assert msg.reason == "twist older than 0.1 s"
+    assert dict(zip(msg.input_names, msg.input_ages_s, strict=True)) == {"joint_states": 0.002, "twist": float("inf")}
+    assert msg.has_grasp_gate and msg.position_error_m == 0.004 and msg.dwell_s == 0.2 and msg.target_at_rest
+
+
+def test_every_state_has_its_constant_in_the_typed_state_message():
+    from coupled_ds_msgs.msg import NodeState
+
+    from coupled_ds_ros.control.state import State
+
+    values = [getattr(NodeState, s.value) for s in State]  # an AttributeError names a missing one
+    assert len(set(values)) == len(values) and NodeState.UNKNOWN not in values

@@ -120,7 +120,8 @@ class DsNode(Node):
         self._unstamped = self.params["publish_unstamped"]
         self._twist_msg = Twist() if self._unstamped else TwistStamped()  # reused: no allocation per tick
         self._twist_pub = self.create_publisher(type(self._twist_msg), io.TWIST_TOPIC, 10)
-        self.status = StatusReporter(self, "coupled_ds", values=self._diagnostics, initial="WAITING_FOR_TARGET")
+        self.status = StatusReporter(self, "coupled_ds", values=self._diagnostics, initial="WAITING_FOR_TARGET",
+                                     input_ages=lambda: self.controller.input_ages_s(self._now_s()))
         self.create_timer(self.stats.period_s, self._tick)
         self.markers = DsMarkers(self, self.controller, lambda: self.params.values)
         self.sources = GraphGuard(self, (io.TARGET_TOPIC, io.TARGET_TWIST_TOPIC, io.EE_POSE_TOPIC), (io.TWIST_TOPIC,),

@@ -132,7 +132,8 @@ class GraspController(Node):
         self._pub_ee = self.create_publisher(PoseStamped, io.EE_POSE_TOPIC, 10)
         self._ee_msg = PoseStamped()
         self._ee_msg.header.frame_id = self._base
-        self.status = StatusReporter(self, "ur5e", values=self._diagnostics, initial="WAITING_FOR_TARGET")
+        self.status = StatusReporter(self, "ur5e", values=self._diagnostics, initial="WAITING_FOR_TARGET",
+                                     input_ages=self._input_ages, grasp_gate=lambda: self.ik.grasp_gate(self._now_s()))
 
         qos = io.sensor_qos()
         if tv["input_type"] == "transform":
@@ -241,6 +242,12 @@ class GraspController(Node):
     def last_command(self) -> np.ndarray:
         """The last joint command published (UR order; rad/s, or rad for the position interface)."""
         return self.command.last_command
+
+    def _input_ages(self) -> dict[str, float]:
+        """Seconds since the loop's two inputs were last accepted (inf: never), for ``~/state``."""
+        now_s = self._now_s()
+        return {"vicon": self.target.staleness.age_s(now_s),
+                "joint_states": self.ik.input_ages_s(now_s)["joint_states"]}
 
     def _diagnostics(self) -> dict[str, Any]:
         now_s = self._now_s()

@@ -42,7 +42,7 @@ from rclpy.node import Node
 
 from coupled_ds_ros.control.gripper import ROBOTIQ_2F85_CLOSED_RAD, ROBOTIQ_2F85_OPEN_RAD, GripperResult
 
-try:  # control_msgs is not on PyPI: scripts/build_control_msgs.py builds it into the venv
+try:  # control_msgs is not on PyPI: scripts/build_interfaces.py builds it into the venv
     from control_msgs.action import GripperCommand
 except ImportError:  # pragma: no cover - reported by ActionGripper with the fix
     GripperCommand = None
@@ -94,7 +94,7 @@ class ActionGripper:
     ) -> None:
         if GripperCommand is None:
             raise ValueError("the action gripper backend needs control_msgs (not on PyPI): run "
-                             "`python scripts/build_control_msgs.py .venv` or install ros-jazzy-control-msgs")
+                             "`python scripts/build_interfaces.py .venv` or install ros-jazzy-control-msgs")
         for label, seconds in (("server_timeout_s", server_timeout_s), ("result_timeout_s", result_timeout_s)):
             if not seconds > 0.0:
                 raise ValueError(f"{label} must be > 0, got {seconds}")

@@ -72,7 +72,9 @@ class IkNode(Node):
         self._ee_msg = PoseStamped()
         self._ee_msg.header.frame_id = p["base_frame"]
         self._joint_stamp = None
-        self.status = StatusReporter(self, "ur5e", values=self._diagnostics, initial="WAITING_FOR_TARGET")
+        self.status = StatusReporter(self, "ur5e", values=self._diagnostics, initial="WAITING_FOR_TARGET",
+                                     input_ages=lambda: self.supervisor.input_ages_s(self._now_s()),
+                                     grasp_gate=lambda: self.supervisor.grasp_gate(self._now_s()))
 
         qos = io.sensor_qos()
         self.create_subscription(JointState, io.JOINT_STATES_TOPIC, self._on_joint_state, qos)

@@ -24,7 +24,8 @@ POSITION_COMMAND_TOPIC = "forward_position_controller/commands"
 ROBOT_DESCRIPTION_TOPIC = "robot_description"
 GRIPPER_COMMAND_TOPIC = "gripper_controller/commands"
 # private
-STATUS_TOPIC = "~/status"
+STATUS_TOPIC = "~/status"  # std_msgs/String, deprecated: use STATE_TOPIC
+STATE_TOPIC = "~/state"  # coupled_ds_msgs/NodeState
 REARM_SERVICE = "~/rearm"
 RELOAD_ROBOT_DESCRIPTION_SERVICE = "~/reload_robot_description"
 PUBLISH_FIELD_SERVICE = "~/publish_field"

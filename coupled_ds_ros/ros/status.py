@@ -1,9 +1,13 @@
-"""A node's state for people and tools: ``~/status`` on change (latched) and ``/diagnostics`` at 1 Hz.
+"""A node's state for people and tools: ``~/state`` (typed), ``~/status`` (a name), ``/diagnostics`` (1 Hz).
 
-``~/status`` (``std_msgs/String``, the state name) is published when the state changes, reliable and
-transient-local with depth 1, like ``/robot_description``: a subscriber that starts late (``ros2 topic echo
---once /ik_node/status`` after the grasp) still gets the current state, and nothing floods the graph at the
-control rate. The reason and the numbers go to ``/diagnostics`` (:mod:`coupled_ds_ros.ros.diagnostics`).
+``~/state`` (``coupled_ds_msgs/NodeState``: the state as a constant and by name, the reason, each input's
+age, the grasp gate) is published when the state changes and once a second; ``~/status``
+(``std_msgs/String``, the state name; **deprecated**, kept for one release: read ``~/state``) when it
+changes. Both are reliable and transient-local with depth 1, like ``/robot_description``: a subscriber
+that starts late (``ros2 topic echo --once /ik_node/state`` after the grasp) still gets the current state,
+and nothing floods the graph at the control rate. The reason and the numbers also go to ``/diagnostics``
+(:mod:`coupled_ds_ros.ros.diagnostics`). Where ``coupled_ds_msgs`` is not built (``make setup`` builds it;
+in a colcon workspace it builds with the package) ``~/state`` is not published, with one warning.
 
 In a node, one line::
 
@@ -14,6 +18,7 @@ In a node, one line::
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
@@ -21,8 +26,13 @@ from typing import TYPE_CHECKING, Any
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from coupled_ds_ros.ros.diagnostics import ERROR, WARN, DiagnosticsPublisher, level_for_state
-from coupled_ds_ros.ros.interfaces import STATUS_TOPIC
+from coupled_ds_ros.ros.diagnostics import ERROR, PERIOD_S, WARN, DiagnosticsPublisher, level_for_state
+from coupled_ds_ros.ros.interfaces import STATE_TOPIC, STATUS_TOPIC
+
+try:  # built by scripts/build_interfaces.py (make setup) or colcon
+    from coupled_ds_msgs.msg import NodeState
+except ImportError:  # pragma: no cover - a venv set up before coupled_ds_msgs existed
+    NodeState = None
 
 if TYPE_CHECKING:
     from rclpy.node import Node
@@ -58,6 +68,8 @@ class StatusReporter:
         values: called once a second for the diagnostics key-values (rates, missed cycles, input ages).
         initial: the state published at once (a late subscriber sees it before the first change), or None.
         log: log each change ("A → B: reason") at info, warning (STALE_INPUT) or error (FAULT) level.
+        input_ages: called for ``~/state``: seconds since each input was last accepted (inf: never).
+        grasp_gate: called for ``~/state``: :meth:`IkSupervisor.grasp_gate`'s dict (the nodes that close).
     """
 
     def __init__(
@@ -70,10 +82,20 @@ class StatusReporter:
         initial_reason: str = "",
         log: bool = True,
         topic: str = STATUS_TOPIC,
+        input_ages: Callable[[], Mapping[str, float]] | None = None,
+        grasp_gate: Callable[[], Mapping[str, Any]] | None = None,
     ) -> None:
         self._node = node
         self._log = log
         self._pub = node.create_publisher(String, topic, status_qos())
+        self._input_ages, self._grasp_gate = input_ages, grasp_gate
+        self._state_pub = None
+        if NodeState is None:
+            node.get_logger().warning("coupled_ds_msgs is not importable: ~/state is not published (make setup "
+                                      "builds it; only the deprecated ~/status String is)")
+        elif topic == STATUS_TOPIC:
+            self._state_pub = node.create_publisher(NodeState, STATE_TOPIC, status_qos())
+            self._state_timer = node.create_timer(PERIOD_S, self.publish_state)
         self.diagnostics = DiagnosticsPublisher(node, robot_hardware_id(node, hardware_id), values)
         self.state: str | None = None
         self.reason = ""
@@ -111,6 +133,8 @@ class StatusReporter:
         previous, self.state = self.state, state
         self.changes += 1
         self._pub.publish(String(data=state))
+        self.reason = reason
+        self.publish_state()
         if self._episode is not None:  # a transient episode ends
             _, start, first_reason, logged = self._episode
             self._episode = None
@@ -123,8 +147,39 @@ class StatusReporter:
         if state in TRANSIENT_STATES and previous is not None:
             self.episodes[state] = self.episodes.get(state, 0) + 1
             self._episode = (previous, now, reason, False)
-        self.reason = reason
         return True
+
+    def state_message(self) -> Any:
+        """The ``coupled_ds_msgs/NodeState`` of now (None where coupled_ds_msgs is not built)."""
+        if NodeState is None:
+            return None
+        msg = NodeState()
+        msg.stamp = self._node.get_clock().now().to_msg()
+        msg.state_name = self.state or ""
+        msg.state = getattr(NodeState, msg.state_name, NodeState.UNKNOWN) if msg.state_name.isupper() \
+            else NodeState.UNKNOWN
+        msg.reason = self.reason
+        try:
+            ages = dict(self._input_ages()) if self._input_ages is not None else {}
+            gate = dict(self._grasp_gate()) if self._grasp_gate is not None else None
+        except Exception as exc:  # a state callback must never take the node down
+            msg.reason = f"{self.reason} (state callback failed: {type(exc).__name__}: {exc})".strip()
+            ages, gate = {}, None
+        msg.input_names = list(ages)
+        msg.input_ages_s = [float(a) for a in ages.values()]
+        if gate is not None:
+            msg.has_grasp_gate = True
+            for field in ("position_error_m", "position_tolerance_m", "orientation_error_rad",
+                          "orientation_tolerance_rad", "dwell_s"):
+                value = gate.get(field)
+                setattr(msg, field, math.nan if value is None else float(value))
+            msg.target_at_rest, msg.gripper_busy = bool(gate.get("target_at_rest")), bool(gate.get("gripper_busy"))
+        return msg
+
+    def publish_state(self) -> None:
+        """``~/state`` now (on every change of state, and once a second)."""
+        if self._state_pub is not None and self.state is not None:
+            self._state_pub.publish(self.state_message())
 
     def _emit(self, text: str, level: bytes | None, state: str) -> None:
         if not self._log:

@@ -73,7 +73,8 @@ class TargetNode(Node):
         self._extrapolations_logged = 0
         self._pub_target = self.create_publisher(PoseStamped, io.TARGET_TOPIC, 10)
         self._pub_twist = self.create_publisher(TwistStamped, io.TARGET_TWIST_TOPIC, 10)
-        self.status = StatusReporter(self, "vicon", values=self._diagnostics, initial="WAITING_FOR_TARGET")
+        self.status = StatusReporter(self, "vicon", values=self._diagnostics, initial="WAITING_FOR_TARGET",
+                                     input_ages=lambda: {"vicon": self.monitor.staleness.age_s(self._now_s())})
         if p["input_type"] == "transform":  # dasc-lab ros2-vicon-bridge: TransformStamped, no relay needed
             self._sub = self.create_subscription(TransformStamped, io.VICON_TOPIC, self._on_transform, io.sensor_qos())
         else:

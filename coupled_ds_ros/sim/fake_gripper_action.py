@@ -173,7 +173,7 @@ class FakeGripperActionServer(Node):
         **node_kwargs: Any,
     ) -> None:
         if GripperCommand is None:
-            raise ValueError("the fake GripperCommand server needs control_msgs: run scripts/build_control_msgs.py")
+            raise ValueError("the fake GripperCommand server needs control_msgs: run scripts/build_interfaces.py")
         super().__init__(node_name, **node_kwargs)
         self.params = DeclaredParams(self, PARAM_SPECS, on_change=self._on_params)
         p = self.params

@@ -6,7 +6,7 @@
   <description>
     A minimal stand-in for ros-controls/control_msgs (jazzy branch): only msg/GripperCommand and
     action/GripperCommand, with the upstream field names and types so the type hashes equal a real
-    Jazzy install's. Built by coupled_ds_ros' scripts/build_control_msgs.sh only where
+    Jazzy install's. Built by coupled_ds_ros' scripts/build_interfaces.py only where
     `import control_msgs` fails (PyPI ships no control_msgs wheel); on a robot PC use
     ros-jazzy-control-msgs from apt.
   </description>
