@@ -554,8 +554,9 @@ def test_tracker_legacy_three_argument_call_keeps_the_old_stamp_only_behaviour()
 
 
 def test_tracker_twist_is_the_grasp_frame_twist_in_base():
-    """Rotating bottle: v_G includes the lever arm of the grasp offset, rotated into the base frame."""
-    tr = _tracker()
+    """Rotating object: v_G includes the lever arm of the grasp offset, rotated into the base frame (an object
+    declared not symmetric: a symmetric one spun about its axis gives no grasp twist, test_grasp_symmetry)."""
+    tr = _tracker(symmetry_axis_obj=())
     w_W = np.array([0.0, 0.0, 0.8])  # bottle spinning about its vertical axis
     for t in np.arange(0.0, 1.0, 0.005):
         res = _recv(tr, t, P_OK, quat.exp(0.5 * w_W * t))

@@ -19,9 +19,12 @@ EXTRA = Extrapolation(horizon_s=0.3, after_s=0.03, min_speed_m_s=0.05, max_speed
 P0 = np.array([0.6, 0.0, 0.2])
 Q_I = np.array([1.0, 0.0, 0.0, 0.0])
 
+#: the extrapolation follows the full orientation (an object declared not symmetric: no grasp chosen about an axis)
+NOT_SYMMETRIC = TrackerConfig(symmetry_axis_obj=())
+
 
 def _monitor(extrapolation: Extrapolation | None = EXTRA) -> TargetMonitor:
-    return TargetMonitor(TrackerConfig(), TIMEOUT_S, extrapolation)  # T_bW = T_OG = identity: grasp = object
+    return TargetMonitor(NOT_SYMMETRIC, TIMEOUT_S, extrapolation)  # T_bW = T_OG = identity: grasp = object
 
 
 def _feed(mon: TargetMonitor, v_m_s: np.ndarray, duration_s: float = 1.0, w_rad_s: float = 0.0) -> float:
@@ -159,7 +162,7 @@ def test_bad_settings_are_refused():
 def test_no_extrapolation_from_a_history_forgotten_by_a_reconfigure():
     mon = _monitor()
     t_last = _feed(mon, np.array([0.2, 0.0, 0.0]))
-    mon.reconfigure(TrackerConfig(), TIMEOUT_S, EXTRA)
+    mon.reconfigure(NOT_SYMMETRIC, TIMEOUT_S, EXTRA)
     age_stale, preds = _stale_time(mon, t_last)
     assert preds == []
     assert age_stale == pytest.approx(TIMEOUT_S, abs=0.003)

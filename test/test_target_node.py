@@ -140,6 +140,7 @@ def test_published_grasp_pose_equals_composed_calibration_and_offset(probe_facto
         Parameter("grasp_offset_xyz", value=xyz_OG),
         Parameter("grasp_offset_quat_wxyz", value=[float(v) for v in q_OG]),
         Parameter("base_frame", value="ur_base"),
+        Parameter("object_symmetry_axis", value=[0.0, 0.0, 0.0]),  # the full composition (no grasp chosen)
     ])
     probe.wait_connected()
     p_WO = np.array([0.45, 0.1, 0.12])

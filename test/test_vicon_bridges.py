@@ -48,7 +48,8 @@ def _run(motion: BottleMotion, tracker: TargetTracker, t_end_s: float = 1.5, rew
 
 
 def _tracker(bridge: str) -> TargetTracker:
-    return TargetTracker(TrackerConfig(T_bW=T_BW, T_OG=T_OG, expected_frame_id=VICON_BRIDGES[bridge].frame_id))
+    return TargetTracker(TrackerConfig(T_bW=T_BW, T_OG=T_OG, expected_frame_id=VICON_BRIDGES[bridge].frame_id,
+                                       symmetry_axis_obj=()))  # the bridges' full orientation is what is tested
 
 
 def _old_validate_pose(p, q, unit_tolerance=0.05, occluded_position=None):

@@ -41,6 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from coupled_ds_ros.control.grasp_symmetry import DEFAULT_HYSTERESIS_RAD, SymmetricGrasp, symmetry_axis
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.frames import ArrayLike, RigidTransform, compose_grasp_pose
 
@@ -76,6 +77,7 @@ class PoseCheck(NamedTuple):
 
 
 _ZERO_NORM = 1e-6
+_IDENTITY_T = RigidTransform.identity()
 _ORIGIN = (0.0, 0.0, 0.0)
 
 
@@ -384,6 +386,10 @@ class TrackerConfig:
     difference between a header stamp and the receiver's clock, either way. ``allow_unstamped``: the
     source has no clock (stamp 0): use the receipt time. ``occluded_position_m``: the position the
     bridge reports for an occluded body in W (OPT4SMART: its ``map_xyz``, default the origin).
+    ``symmetry_axis_obj``: the object's axis of rotational symmetry in O (default the bottle's z axis;
+    ``()`` or zeros: not symmetric, the grasp follows the full measured orientation) and
+    ``symmetry_hysteresis_rad`` how far the approach may lag the radial direction
+    (:mod:`coupled_ds_ros.control.grasp_symmetry`).
     """
 
     T_bW: RigidTransform = field(default_factory=RigidTransform.identity)
@@ -400,9 +406,17 @@ class TrackerConfig:
     max_stamp_skew_s: float = 0.5
     allow_unstamped: bool = False
     occluded_position_m: tuple[float, float, float] = _ORIGIN
+    symmetry_axis_obj: tuple[float, ...] = (0.0, 0.0, 1.0)
+    symmetry_hysteresis_rad: float = DEFAULT_HYSTERESIS_RAD
 
     def problem(self) -> str | None:
         """Why this configuration cannot be used (for a parameter callback), or None."""
+        try:
+            symmetry_axis(self.symmetry_axis_obj)
+        except ValueError as exc:
+            return str(exc)
+        if not (math.isfinite(self.symmetry_hysteresis_rad) and 0.0 <= self.symmetry_hysteresis_rad <= math.pi):
+            return f"symmetry_hysteresis_rad must be in [0, π] rad, got {self.symmetry_hysteresis_rad}"
         if not self.expected_frame_id:
             return "expected_frame_id is empty: give the Vicon world frame (e.g. 'map' for OPT4SMART)"
         if not self.max_stamp_skew_s > 0.0:
@@ -438,7 +452,9 @@ class TargetTracker:
     sample's stamp, and for a sample the gate would reject, after the last rejected one
     (``STAMP_NOT_INCREASING``: duplicates and reordering; rejected samples never move the accepted
     stamp, so a stream of far-away poses cannot lock the real one out); :class:`OutlierGate` on the
-    object pose in W at the **receipt time**; compose ``T_bG = T_bW T_WO T_OG``; :class:`TwistEstimator`
+    object pose in W at the **receipt time**; compose ``T_bG = T_bW T_WO T_OG`` (for a symmetric object,
+    ``symmetry_axis_obj``, with ``T_OG`` turned about the object's axis to the approach that suits the arm:
+    :class:`~coupled_ds_ros.control.grasp_symmetry.SymmetricGrasp`); :class:`TwistEstimator`
     on ``T_bG`` at the **stamp** (the twist is the grasp frame's, lever arm of the offset included). A
     re-acquisition restarts the estimator so the jump itself never shows up as a velocity.
     ``dropped`` counts drops by reason; :attr:`last_accepted_s` is the receipt time of the last accepted
@@ -466,6 +482,8 @@ class TargetTracker:
         self._occluded_p = np.asarray(c.occluded_position_m, dtype=float)
         self._last_stamp_s: float | None = None  # stamp of the last accepted sample
         self._track_stamp_s: float | None = None  # stamp of the last rejected (candidate-track) sample
+        axis_O = symmetry_axis(c.symmetry_axis_obj)
+        self.symmetry = None if axis_O is None else SymmetricGrasp(c.T_OG, axis_O, c.symmetry_hysteresis_rad)
 
     def reconfigure(self, config: TrackerConfig) -> None:
         """New settings; the history restarts (a calibration change is a jump, not a motion)."""
@@ -479,6 +497,8 @@ class TargetTracker:
         """Forget the history (e.g. after the input went stale): next valid sample is accepted."""
         self.gate.reset()
         self.estimator.reset()
+        if self.symmetry is not None:
+            self.symmetry.reset()
         self._last_stamp_s = None
         self._track_stamp_s = None
 
@@ -539,7 +559,13 @@ class TargetTracker:
         if reacquired:
             self.reacquired_count += 1
             self.estimator.reset()
-        p_bG, q_bG = compose_grasp_pose(self.config.T_bW, check.p, check.q, self.config.T_OG)
+            if self.symmetry is not None:
+                self.symmetry.reset()
+        if self.symmetry is None:
+            p_bG, q_bG = compose_grasp_pose(self.config.T_bW, check.p, check.q, self.config.T_OG)
+        else:  # the grasp chosen about the object's axis (grasp_symmetry): T_bO first, then the family member
+            p_bO, q_bO = compose_grasp_pose(self.config.T_bW, check.p, check.q, _IDENTITY_T)
+            p_bG, q_bG = self.symmetry.choose(p_bO, q_bO)
         self.estimator.update(stamp, p_bG, q_bG)
         self.accepted_count += 1
         return TrackResult(None, reacquired, p_bG, q_bG, self.estimator.linear, self.estimator.angular)

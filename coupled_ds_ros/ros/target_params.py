@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from coupled_ds_ros.control.grasp_symmetry import DEFAULT_HYSTERESIS_RAD
 from coupled_ds_ros.control.target_monitor import Extrapolation
 from coupled_ds_ros.control.target_tracker import TrackerConfig
 from coupled_ds_ros.core.frames import RigidTransform
@@ -67,6 +68,20 @@ PARAMS = (
         f"grasp offset T_OG, orientation of the grasp frame G in O, scalar-first [w, x, y, z]; "
         f"default {_DEG90}",
         low=-1.0, high=1.0,
+    ),
+    ParamSpec(
+        "object_symmetry_axis", [0.0, 0.0, 1.0],
+        "axis of rotational symmetry of the object in its frame O (default: the bottle's z axis). A grasp turned "
+        "about it grasps the object as well, so the grasp orientation is chosen in that family: the approach "
+        "radial from the base z-axis (the robot's side of the object), kept within object_symmetry_hysteresis_rad "
+        "of it, and a spin of the object about its axis changes nothing. [0, 0, 0] (or []): not symmetric, the "
+        "grasp follows the full measured orientation (normalised; any length)", low=-1.0, high=1.0,
+    ),
+    ParamSpec(
+        "object_symmetry_hysteresis_rad", DEFAULT_HYSTERESIS_RAD,
+        "for a symmetric object: how far the approach azimuth may lag the radial direction before it follows "
+        "(a backlash, so Vicon noise and small motions do not turn the grasp; it never jumps); default 5 deg",
+        unit="rad", low=0.0, high=math.pi,
     ),
     ParamSpec(
         "timeout_s", 0.2, "no good pose for this long: status STALE_INPUT, one zero twist",
@@ -148,6 +163,9 @@ def validate(values: dict[str, Any]) -> str | None:
         return "expected_frame_id and base_frame must not be empty"
     if values["extrapolate_min_speed_m_s"] > values["extrapolate_max_speed_m_s"]:
         return "extrapolate_min_speed_m_s must not exceed extrapolate_max_speed_m_s"
+    if len(values["object_symmetry_axis"]) not in (0, 3):
+        return (f"object_symmetry_axis must be [x, y, z] in the object frame, or [0, 0, 0] for no symmetry, got "
+                f"{list(values['object_symmetry_axis'])}")
     for name in ("world_to_base_xyz", "grasp_offset_xyz"):
         if len(values[name]) != 3:
             return f"{name} must have 3 values [x, y, z], got {len(values[name])}"
@@ -178,6 +196,8 @@ def tracker_config_from(values: dict[str, Any]) -> TrackerConfig:
         max_stamp_skew_s=values["max_stamp_skew_s"],
         allow_unstamped=values["allow_unstamped"],
         occluded_position_m=tuple(values["occluded_position_m"]),
+        symmetry_axis_obj=tuple(values["object_symmetry_axis"]),
+        symmetry_hysteresis_rad=values["object_symmetry_hysteresis_rad"],
     )
 
 
