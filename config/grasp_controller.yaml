@@ -30,10 +30,12 @@
     target.grasp_offset_xyz: [0.0, 0.0, 0.0]
     # grasp offset T_OG, orientation of the grasp frame G in O, scalar-first [w, x, y, z]; default +90 deg about y_O: approach z_G = +x_O horizontal, x_G down, fingers close along y_O
     target.grasp_offset_quat_wxyz: [0.7071067811865476, 0.0, 0.7071067811865476, 0.0]
-    # axis of rotational symmetry of the object in its frame O (default: the bottle's z axis). A grasp turned about it grasps the object as well, so the grasp orientation is chosen in that family: the approach radial from the base z-axis (the robot's side of the object), kept within object_symmetry_hysteresis_rad of it, and a spin of the object about its axis changes nothing. [0, 0, 0] (or []): not symmetric, the grasp follows the full measured orientation (normalised; any length)
+    # axis of rotational symmetry of the object in its frame O (default: the bottle's z axis). A grasp turned about it grasps the object as well, so the grasp orientation is chosen in that family: the approach from the robot's side along the line object_symmetry_approach_offset_m from the base z-axis, kept within object_symmetry_hysteresis_rad of it, and a spin of the object about its axis changes nothing. [0, 0, 0] (or []): not symmetric, the grasp follows the full measured orientation (normalised; any length)
     target.object_symmetry_axis: [0.0, 0.0, 1.0]
-    # for a symmetric object: how far the approach azimuth may lag the radial direction before it follows (a backlash, so Vicon noise and small motions do not turn the grasp; it never jumps); default 5 deg [rad]
+    # for a symmetric object: how far the approach azimuth may lag the wanted direction before it follows (a backlash, so Vicon noise and small motions do not turn the grasp; it never jumps); default 5 deg [rad]
     target.object_symmetry_hysteresis_rad: 0.08726646259971647
+    # for a symmetric object: signed distance of the approach line from the base z-axis (> 0: left of it looking along the approach; 0: radial). Default the UR5e's: its shoulder, elbow and wrist 1 lie in a vertical plane 0.1333 m right of the base axis, and an approach in that plane keeps wrist 2 at pi/2, farthest from its singularity (radial, wrist 2 reaches it for a bottle 0.40 m from the base) [m]
+    target.object_symmetry_approach_offset_m: -0.1333
     # no good pose for this long: status STALE_INPUT, one zero twist [s]
     target.timeout_s: 0.2
     # through a Vicon dropout, predict the target with its last twist (published at status_rate_hz) for up to this long after the last good pose, then hold it: STALE_INPUT after timeout_s + extrapolate_s; only for a plausible twist (extrapolate_min/max_speed_m_s, extrapolate_max_angular_speed_rad_s), else STALE_INPUT after timeout_s; 0 turns it off [s]
@@ -138,6 +140,8 @@
     ik.joint_accel_limit_rad_s2: 10.0
     # distance to a position bound over which motion toward it stops [rad]
     ik.limit_margin_rad: 0.2
+    # wrist 2 is kept this far from its singular positions k*pi (wrist 1 and wrist 3 axes aligned) as from a position bound (limit_margin_rad applies beyond it): the other joints take the motion over, so the IK never turns the wrist through the singularity into the branch that puts wrist 1 below wrist 2, next to the table; 0: off [rad]
+    ik.wrist_singularity_margin_rad: 0.4
     # URDF text; empty: the shipped UR5e. A robot_description topic message is taken at start-up (or by ~/reload_robot_description) only when its kinematics match this model
     ik.robot_description: ''
     # a robot_description message whose TCP differs from the configured model by more than this (or 0.01 rad) is refused [m]
@@ -166,8 +170,8 @@
     ik.missed_grasp_backoff_m: 0.05
     # speed of the back-off [m/s]
     ik.backoff_speed_m_s: 0.05
-    # after GRASPED, lift the TCP this far along the base z axis (0: stay) [m]
-    ik.post_grasp_lift_m: 0.0
+    # after the gripper closed on the object, lift the TCP this far along the base z axis before GRASPED (0: stay): the object comes off the table, so a grasp that does not hold shows (the physics benchmark's success is this lift) and the object is never dragged over the table [m]
+    ik.post_grasp_lift_m: 0.1
     # speed of the post-grasp lift [m/s]
     ik.lift_speed_m_s: 0.05
     # a gripper that gives no feedback (topic backend) is given this long to close before the lift (the 2F-85 closes its 85 mm in 0.6 s at 150 mm/s, 4 s at 20 mm/s) [s]
@@ -184,12 +188,12 @@
     ik.workspace_margin_m: 0.05
     # the TCP stays this far from the base's z axis: the base and shoulder column (UR5e foot ⌀ 149 mm) and the shoulder singularity above it; 0: off [m]
     ik.workspace_base_radius_m: 0.1
-    # keep the elbow, forearm and wrist housings above the table top (workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (on in the physics trials; off by default: the kinematic simulator's grasp posture puts the wrist 1/forearm housing 4.6 cm below the plane z = 0, so on it held those scenarios 7.7 cm short of the grasp)
-    ik.link_clearance_enabled: false
+    # keep the elbow, forearm and wrist housings above the table top (workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (a folded arm hit the table with full torque in the physics trials otherwise)
+    ik.link_clearance_enabled: true
     # lowest allowed height of a link housing's surface above the table top [m]
-    ik.link_clearance_m: 0.02
+    ik.link_clearance_m: 0.01
     # a link's downward motion slows to zero over this distance above link_clearance_m [m]
-    ik.link_clearance_margin_m: 0.03
+    ik.link_clearance_margin_m: 0.01
     # how to close the gripper
     ik.gripper_backend: topic
     # socket backend: address of the UR controller running the Robotiq URCap

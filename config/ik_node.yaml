@@ -38,6 +38,8 @@
     joint_accel_limit_rad_s2: 10.0
     # distance to a position bound over which motion toward it stops [rad]
     limit_margin_rad: 0.2
+    # wrist 2 is kept this far from its singular positions k*pi (wrist 1 and wrist 3 axes aligned) as from a position bound (limit_margin_rad applies beyond it): the other joints take the motion over, so the IK never turns the wrist through the singularity into the branch that puts wrist 1 below wrist 2, next to the table; 0: off [rad]
+    wrist_singularity_margin_rad: 0.4
     # URDF text; empty: the shipped UR5e. A robot_description topic message is taken at start-up (or by ~/reload_robot_description) only when its kinematics match this model
     robot_description: ''
     # a robot_description message whose TCP differs from the configured model by more than this (or 0.01 rad) is refused [m]
@@ -68,8 +70,8 @@
     missed_grasp_backoff_m: 0.05
     # speed of the back-off [m/s]
     backoff_speed_m_s: 0.05
-    # after GRASPED, lift the TCP this far along the base z axis (0: stay) [m]
-    post_grasp_lift_m: 0.0
+    # after the gripper closed on the object, lift the TCP this far along the base z axis before GRASPED (0: stay): the object comes off the table, so a grasp that does not hold shows (the physics benchmark's success is this lift) and the object is never dragged over the table [m]
+    post_grasp_lift_m: 0.1
     # speed of the post-grasp lift [m/s]
     lift_speed_m_s: 0.05
     # a gripper that gives no feedback (topic backend) is given this long to close before the lift (the 2F-85 closes its 85 mm in 0.6 s at 150 mm/s, 4 s at 20 mm/s) [s]
@@ -86,12 +88,12 @@
     workspace_margin_m: 0.05
     # the TCP stays this far from the base's z axis: the base and shoulder column (UR5e foot ⌀ 149 mm) and the shoulder singularity above it; 0: off [m]
     workspace_base_radius_m: 0.1
-    # keep the elbow, forearm and wrist housings above the table top (workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (on in the physics trials; off by default: the kinematic simulator's grasp posture puts the wrist 1/forearm housing 4.6 cm below the plane z = 0, so on it held those scenarios 7.7 cm short of the grasp)
-    link_clearance_enabled: false
+    # keep the elbow, forearm and wrist housings above the table top (workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (a folded arm hit the table with full torque in the physics trials otherwise)
+    link_clearance_enabled: true
     # lowest allowed height of a link housing's surface above the table top [m]
-    link_clearance_m: 0.02
+    link_clearance_m: 0.01
     # a link's downward motion slows to zero over this distance above link_clearance_m [m]
-    link_clearance_margin_m: 0.03
+    link_clearance_margin_m: 0.01
     # how to close the gripper
     gripper_backend: topic
     # socket backend: address of the UR controller running the Robotiq URCap

@@ -22,10 +22,12 @@
     grasp_offset_xyz: [0.0, 0.0, 0.0]
     # grasp offset T_OG, orientation of the grasp frame G in O, scalar-first [w, x, y, z]; default +90 deg about y_O: approach z_G = +x_O horizontal, x_G down, fingers close along y_O
     grasp_offset_quat_wxyz: [0.7071067811865476, 0.0, 0.7071067811865476, 0.0]
-    # axis of rotational symmetry of the object in its frame O (default: the bottle's z axis). A grasp turned about it grasps the object as well, so the grasp orientation is chosen in that family: the approach radial from the base z-axis (the robot's side of the object), kept within object_symmetry_hysteresis_rad of it, and a spin of the object about its axis changes nothing. [0, 0, 0] (or []): not symmetric, the grasp follows the full measured orientation (normalised; any length)
+    # axis of rotational symmetry of the object in its frame O (default: the bottle's z axis). A grasp turned about it grasps the object as well, so the grasp orientation is chosen in that family: the approach from the robot's side along the line object_symmetry_approach_offset_m from the base z-axis, kept within object_symmetry_hysteresis_rad of it, and a spin of the object about its axis changes nothing. [0, 0, 0] (or []): not symmetric, the grasp follows the full measured orientation (normalised; any length)
     object_symmetry_axis: [0.0, 0.0, 1.0]
-    # for a symmetric object: how far the approach azimuth may lag the radial direction before it follows (a backlash, so Vicon noise and small motions do not turn the grasp; it never jumps); default 5 deg [rad]
+    # for a symmetric object: how far the approach azimuth may lag the wanted direction before it follows (a backlash, so Vicon noise and small motions do not turn the grasp; it never jumps); default 5 deg [rad]
     object_symmetry_hysteresis_rad: 0.08726646259971647
+    # for a symmetric object: signed distance of the approach line from the base z-axis (> 0: left of it looking along the approach; 0: radial). Default the UR5e's: its shoulder, elbow and wrist 1 lie in a vertical plane 0.1333 m right of the base axis, and an approach in that plane keeps wrist 2 at pi/2, farthest from its singularity (radial, wrist 2 reaches it for a bottle 0.40 m from the base) [m]
+    object_symmetry_approach_offset_m: -0.1333
     # no good pose for this long: status STALE_INPUT, one zero twist [s]
     timeout_s: 0.2
     # through a Vicon dropout, predict the target with its last twist (published at status_rate_hz) for up to this long after the last good pose, then hold it: STALE_INPUT after timeout_s + extrapolate_s; only for a plausible twist (extrapolate_min/max_speed_m_s, extrapolate_max_angular_speed_rad_s), else STALE_INPUT after timeout_s; 0 turns it off [s]

@@ -5,7 +5,7 @@
     # simulation and /joint_states rate [Hz]
     rate_hz: 500.0
     # start configuration, UR joint order [rad]
-    initial_positions: [0.0, -1.55, 1.64, -1.67, -1.57, 0.0]
+    initial_positions: [-0.3397, -1.369, 1.3161, 1.6237, 1.5708, -3.4813]
     # stop when no velocity command came for this long (0: off) [s]
     command_watchdog_s: 0.0
     # joint speed the arm can reach [rad/s]

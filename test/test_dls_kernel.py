@@ -87,3 +87,18 @@ def test_near_a_bound_and_non_finite_inputs_take_the_numpy_path():
     a, b = _run(pair, J, np.zeros(6), np.ones(6))
     assert pair[1].info.rejected == "non-finite Jacobian"
     assert not a.any() and not b.any()
+
+
+def test_the_wrist_singularity_band_gives_the_same_result_on_both_paths():
+    pair = _pair()
+    kin = pair[0].kinematics
+    limited = fast = 0
+    rng = np.random.default_rng(5)
+    for wrist in np.concatenate([np.linspace(0.3, 1.2, 31), np.linspace(-1.2, -0.3, 31),
+                                 math.pi + np.linspace(-1.0, 1.0, 21)]):
+        q = np.array([0.3, -1.2, 1.5, -1.0, wrist, 0.4])
+        a, b = _run(pair, kin.jacobian(q), q, rng.normal(scale=0.3, size=6))
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+        limited += pair[0].info.limited_joints > 0
+        fast += abs(wrist % math.pi - math.pi / 2) < math.pi / 2 - 0.6
+    assert limited > 5 and fast > 5  # the band's bound was active in some, away from it in others

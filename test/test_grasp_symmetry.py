@@ -11,7 +11,13 @@ import math
 import numpy as np
 import pytest
 
-from coupled_ds_ros.control.grasp_symmetry import SymmetricGrasp, axis_rotation, nearest_grasp, symmetry_axis
+from coupled_ds_ros.control.grasp_symmetry import (
+    UR5E_APPROACH_OFFSET_M,
+    SymmetricGrasp,
+    axis_rotation,
+    nearest_grasp,
+    symmetry_axis,
+)
 from coupled_ds_ros.control.target_tracker import TargetTracker, TrackerConfig
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.frames import RigidTransform, compose_grasp_pose
@@ -38,6 +44,18 @@ def _tracker(**kw) -> TargetTracker:
     return TargetTracker(TrackerConfig(T_OG=T_OG, **kw))
 
 
+def _wanted_azimuth(p: np.ndarray, offset_m: float) -> float:
+    """Azimuth of the approach along the line ``offset_m`` from the base z-axis through the object at p."""
+    rho = math.hypot(p[0], p[1])
+    return _azimuth(p) + math.asin(offset_m / rho)
+
+
+def _line_offset_m(p: np.ndarray, approach: np.ndarray) -> float:
+    """Signed distance of the horizontal line through p along ``approach`` from the base z-axis (left > 0)."""
+    u = approach[:2] / np.linalg.norm(approach[:2])
+    return float(p[0] * u[1] - p[1] * u[0])
+
+
 def _feed(tracker: TargetTracker, poses, rate_hz: float = 100.0, t0_s: float = 10.0):
     out = []
     for k, (p, q) in enumerate(poses):
@@ -53,7 +71,7 @@ def _angle_between(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def test_a_bottle_spun_about_its_axis_keeps_the_grasp_orientation_and_gives_zero_angular_velocity():
-    tracker = _tracker()
+    tracker = _tracker(symmetry_approach_offset_m=0.0)
     p = np.array([0.5, 0.2, 0.1])
     spin_rad_s = 3.0  # fast, under the outlier gate's 12 rad/s
     results = _feed(tracker, [(p, _yaw(0.7 + spin_rad_s * k / 100.0)) for k in range(200)])
@@ -81,8 +99,9 @@ def test_without_symmetry_the_spin_turns_the_grasp_exactly_as_the_full_compositi
         assert abs(np.linalg.norm(_feed(tr, [(p, _yaw(0.7 + 3.0))], t0_s=11.0)[0].omega_grasp_base) - 3.0) < 0.3
 
 
-def test_a_bottle_carried_around_the_base_is_approached_radially_within_the_hysteresis():
-    tracker = _tracker()
+@pytest.mark.parametrize("offset_m", [0.0, UR5E_APPROACH_OFFSET_M])
+def test_a_bottle_carried_around_the_base_is_approached_along_its_line_within_the_hysteresis(offset_m):
+    tracker = _tracker(symmetry_approach_offset_m=offset_m)
     radius, z = 0.5, 0.1
     poses = []
     for k in range(400):  # 0 → 120° about the base at 0.3 rad/s... with the bottle's own yaw wandering
@@ -90,12 +109,12 @@ def test_a_bottle_carried_around_the_base_is_approached_radially_within_the_hyst
         poses.append((np.array([radius * math.cos(phi), radius * math.sin(phi), z]), _yaw(2.0 * math.sin(k / 50))))
     lags = []
     for (p, _), r in zip(poses, _feed(tracker, poses, rate_hz=50.0), strict=True):
-        lag = abs(_azimuth(_approach(r.q_grasp_base)) - _azimuth(p))
+        lag = abs(_azimuth(_approach(r.q_grasp_base)) - _wanted_azimuth(p, offset_m))
         lags.append(lag)
         assert lag <= HYST + 1e-9
     assert max(lags) > 0.8 * HYST  # it did lag (a backlash), not snap to the radial
     # continuous: no step in the grasp orientation between samples larger than the motion itself
-    qs = [r.q_grasp_base for r in _feed(_tracker(), poses, rate_hz=50.0)]
+    qs = [r.q_grasp_base for r in _feed(_tracker(symmetry_approach_offset_m=offset_m), poses, rate_hz=50.0)]
     steps = [float(quat.distance(a, b)) for a, b in itertools.pairwise(qs)]
     assert max(steps) < math.radians(120.0) / 399 * 1.5
 
@@ -115,7 +134,7 @@ def test_noise_within_the_hysteresis_does_not_turn_the_grasp():
 def test_a_tilted_bottle_gets_its_family_about_the_tilted_axis():
     tilt = axis_rotation(np.array([0.0, 1.0, 0.0]), math.radians(25.0))
     p = np.array([0.45, 0.15, 0.12])
-    tracker = _tracker()
+    tracker = _tracker(symmetry_approach_offset_m=0.0)
     a_O_in_G = quat.rotate(quat.conj(T_OG.q), Z)  # the object axis seen from the calibrated grasp frame
     first = None
     for k, spin in enumerate(np.linspace(0.0, 2.0, 50)):  # 2 rad in 0.5 s
@@ -140,7 +159,7 @@ def _tracker_feed_one(tracker: TargetTracker, t: float, p, q):
 
 
 def test_a_teleport_rechooses_the_radial_approach():
-    tracker = _tracker()
+    tracker = _tracker(symmetry_approach_offset_m=0.0)
     p1, p2 = np.array([0.5, 0.0, 0.1]), np.array([0.0, 0.5, 0.1])
     _feed(tracker, [(p1, _yaw(0.3))] * 1 + [(p1 + np.array([0, 0, 1e-4 * k]), _yaw(0.3)) for k in range(1, 20)])
     t = 10.2  # 0.5 m in 10 ms: an outlier at first, then a sustained new pose
@@ -164,6 +183,18 @@ def test_a_bad_symmetry_axis_is_refused_with_its_value(bad):
         TargetTracker(TrackerConfig(symmetry_axis_obj=tuple(bad)))
 
 
+def test_the_default_approach_line_passes_the_ur5e_shoulder_offset_from_the_base_axis():
+    for p in (np.array([0.4, 0.0, 0.1]), np.array([0.3, 0.5, 0.12]), np.array([-0.2, -0.6, 0.1])):
+        tracker = _tracker()
+        r = _feed(tracker, [(p, _yaw(2.0))])[0]
+        approach = _approach(r.q_grasp_base)
+        assert _line_offset_m(p, approach) == pytest.approx(UR5E_APPROACH_OFFSET_M, abs=1e-9)
+        assert float(approach[:2] @ p[:2]) > 0.0  # from the robot's side: moving away from the base
+        assert abs(approach[2]) < 1e-9
+    inside = _feed(_tracker(), [(np.array([0.1, 0.0, 0.1]), _yaw(0.0))])[0]  # closer than the offset: tangent
+    assert _azimuth(_approach(inside.q_grasp_base)) == pytest.approx(-math.pi / 2, abs=1e-9)
+
+
 def test_nearest_grasp_is_the_family_member_closest_to_the_reference():
     rng = np.random.default_rng(7)
     for _ in range(50):
@@ -180,7 +211,7 @@ def test_nearest_grasp_is_the_family_member_closest_to_the_reference():
 
 def test_a_top_grasp_uses_the_finger_direction_as_its_reference():
     top = RigidTransform(np.zeros(3), np.array([0.0, 1.0, 0.0, 0.0]))  # z_G = −z_O: from above
-    chooser = SymmetricGrasp(top, Z, HYST)
+    chooser = SymmetricGrasp(top, Z, HYST, offset_m=0.0)
     p = np.array([0.3, 0.3, 0.1])
     _, q_a = chooser.choose(p, _yaw(0.2))
     _, q_b = chooser.choose(p, _yaw(1.4))

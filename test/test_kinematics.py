@@ -346,3 +346,27 @@ def test_ik_step_cost_is_well_under_a_500hz_cycle():
     jac_us = median_us(lambda: kin.jacobian(Q0))
     print(f"\nIK per tick: solve {solve_us:.1f} µs, Jacobian {jac_us:.1f} µs, step {step_us:.1f} µs")
     assert solve_us < 500.0  # goal < 100 µs; generous bound for a shared 2-core machine
+
+
+def test_the_ik_keeps_wrist_2_out_of_its_singularity_and_the_other_joints_take_the_motion_over():
+    kin = ArmKinematics.from_default()
+    q = Q0.copy()
+    q[4] = -1.0  # the wrist branch of ur5e_sim's start, 1 rad from the singularity at 0
+    ctl = DlsIkController(kin)
+    J = kin.jacobian(q)
+    twist = J[:, 4] / np.linalg.norm(J[:, 4]) * 0.3  # exactly what turning wrist 2 toward 0 would do
+    lowest = []
+    for _ in range(2000):  # 4 s at 500 Hz: without the band wrist 2 would cross 0 after ~1 s
+        qdot = ctl.step(q, twist, DT)
+        q = q + qdot * DT
+        lowest.append(q[4])
+    assert max(lowest) <= -DlsConfig().wrist_singularity_margin_rad + 1e-9
+    off = DlsIkController(kin, DlsConfig(wrist_singularity_margin_rad=0.0))
+    q_off = Q0.copy()
+    q_off[4] = -1.0
+    for _ in range(2000):
+        q_off = q_off + off.step(q_off, twist, DT) * DT
+    assert q_off[4] > -0.35  # the same twist without the band took the wrist into the singular zone
+    moved = np.abs(q - Q0)
+    moved[4] = 0.0
+    assert moved.max() > 0.05  # with it, other joints moved instead

@@ -9,9 +9,16 @@ the arm orbit a bottle spun in the hand, and approach from whatever azimuth the 
 - **Reference direction.** ``d`` = the grasp frame's approach axis ``z_G`` (``x_G`` when ``z_G`` is within
   :data:`AXIAL_COS` of the object axis: an approach along the axis, e.g. from the top, is itself free about
   it, and ``x_G`` says where the fingers point). ``a_b = R_bO a_O`` is the object axis in the base frame b.
-- **Wanted direction.** The radial direction from the base z-axis to the object, ``r = (x, y, 0)/‖·‖`` of
-  the object's position in b (the gripper comes from the robot's side, moving away from the base), projected
-  on the plane perpendicular to ``a_b``: ``u = r − (r·a_b) a_b``, normalised.
+- **Wanted direction.** The horizontal direction from the robot's side to the object along a line that
+  passes ``offset_m`` from the base z-axis (signed: > 0 to the left of the base axis looking along the
+  approach): the radial direction ``r = (x, y, 0)/‖·‖`` of the object's position in b turned about base z by
+  ``asin(offset_m / ρ)`` (ρ the object's distance from the axis; ±90° inside ``|offset_m|``), projected on
+  the plane perpendicular to ``a_b``: ``u = r' − (r'·a_b) a_b``, normalised. ``offset_m = 0``: purely radial.
+  The default, :data:`UR5E_APPROACH_OFFSET_M`, is the UR5e's: its shoulder, elbow and wrist 1 lie in a
+  vertical plane 0.1333 m (``d4``) to the right of the base axis, and a horizontal approach in that plane
+  is reached with wrist 2 at π/2, the farthest from its singularity (measured with the package's IK from
+  the simulators' home: bottle 0.4–0.7 m out, 10 cm high, wrist 2 at 1.57 rad; the purely radial approach
+  needs 0.84 rad at 0.45 m and reaches wrist 2's singularity, 0 rad, 17 mm short, at 0.40 m).
 - **Hysteresis (a backlash).** The chosen direction ``u*`` (base frame, ⊥ ``a_b``) is kept while it is within
   ``hysteresis_rad`` of the wanted ``u``; beyond that it is turned toward ``u`` just enough to be
   ``hysteresis_rad`` from it. So Vicon noise and small motions change nothing, a bottle carried around the
@@ -45,6 +52,9 @@ AXIAL_COS = math.cos(math.radians(20.0))
 #: Default hysteresis of the approach azimuth (rad, 5°): well above the azimuth noise of a bottle 0.3 m from the
 #: base under 1 mm Vicon noise (0.003 rad), small against the reach of a wrist turning about it.
 DEFAULT_HYSTERESIS_RAD = math.radians(5.0)
+#: Signed offset (m) of the approach line from the base z-axis for the UR5e (−d4: the arm's plane is right of
+#: the base axis in the shoulder branch of the simulators' home); see the module docstring.
+UR5E_APPROACH_OFFSET_M = -0.1333
 _MIN_RADIUS_M = 1e-3  # the object closer than this to the base z-axis: no radial direction
 _MIN_PERP = 1e-3  # a direction with a smaller component perpendicular to the axis has none
 
@@ -91,12 +101,17 @@ class SymmetricGrasp:
     Args:
         T_OG: the calibrated grasp offset (pose of G in O).
         axis_O: the symmetry axis in O (unit; from :func:`symmetry_axis`).
-        hysteresis_rad: how far (rad) the approach may lag the radial direction before it follows (≥ 0).
+        hysteresis_rad: how far (rad) the approach may lag the wanted direction before it follows (≥ 0).
+        offset_m: signed distance (m) of the approach line from the base z-axis (0: radial).
     """
 
-    def __init__(self, T_OG: RigidTransform, axis_O: np.ndarray, hysteresis_rad: float) -> None:
+    def __init__(self, T_OG: RigidTransform, axis_O: np.ndarray, hysteresis_rad: float,
+                 offset_m: float = UR5E_APPROACH_OFFSET_M) -> None:
         if not (math.isfinite(hysteresis_rad) and 0.0 <= hysteresis_rad <= math.pi):
             raise ValueError(f"symmetry hysteresis must be in [0, π] rad, got {hysteresis_rad}")
+        if not math.isfinite(offset_m):
+            raise ValueError(f"approach offset must be finite (m), got {offset_m}")
+        self.offset_m = float(offset_m)
         self.T_OG = T_OG
         self.axis_O = np.asarray(axis_O, dtype=float)
         self.hysteresis_rad = float(hysteresis_rad)
@@ -121,7 +136,11 @@ class SymmetricGrasp:
         radius = math.hypot(float(p_bO[0]), float(p_bO[1]))
         wanted = None
         if radius > _MIN_RADIUS_M:
-            wanted = _unit(_perp(np.array([p_bO[0] / radius, p_bO[1] / radius, 0.0]), a_b))
+            c, s_ = p_bO[0] / radius, p_bO[1] / radius
+            if self.offset_m != 0.0:  # the line ``offset_m`` from the axis: radial turned by asin(offset / ρ)
+                turn = math.asin(max(-1.0, min(1.0, self.offset_m / radius)))
+                c, s_ = c * math.cos(turn) - s_ * math.sin(turn), s_ * math.cos(turn) + c * math.sin(turn)
+            wanted = _unit(_perp(np.array([c, s_, 0.0]), a_b))
         if wanted is not None:
             if chosen is None:
                 chosen = wanted

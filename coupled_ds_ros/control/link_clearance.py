@@ -75,6 +75,7 @@ class LinkClearance:
         model = pin.Model(kinematics.model)
         self._frames: list[int] = []
         self._radii: list[float] = []
+        self.link_names: list[str] = []  # the link of each checked point, in the order of heights_m
         for pt in points:
             if not model.existFrame(pt.link):
                 continue
@@ -84,6 +85,7 @@ class LinkClearance:
             self._frames.append(model.addFrame(
                 pin.Frame(name, link.parentJoint, model.getFrameId(pt.link), placement, pin.FrameType.OP_FRAME)))
             self._radii.append(pt.radius_m)
+            self.link_names.append(pt.link)
         self.model, self.data = model, model.createData()
         # base ← world rotation and offset (z row only matters): the kinematics' own constants
         self._R_bw, self._p_bw = kinematics._R_bw, kinematics._p_bw
@@ -99,6 +101,12 @@ class LinkClearance:
         """Height of each point's lowest surface above the table plane (m) at ``q_rad``."""
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q_rad, dtype=float))
         return self._heights()
+
+    def lowest(self, q_rad: np.ndarray) -> tuple[float, str]:
+        """(height of the lowest housing surface above the table plane, m; its link) at ``q_rad``."""
+        h = self.heights_m(q_rad)
+        i = int(np.argmin(h))
+        return float(h[i]), self.link_names[i]
 
     def _heights(self) -> np.ndarray:
         zr = self._R_bw[2]

@@ -41,7 +41,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from coupled_ds_ros.control.grasp_symmetry import DEFAULT_HYSTERESIS_RAD, SymmetricGrasp, symmetry_axis
+from coupled_ds_ros.control.grasp_symmetry import (
+    DEFAULT_HYSTERESIS_RAD,
+    UR5E_APPROACH_OFFSET_M,
+    SymmetricGrasp,
+    symmetry_axis,
+)
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.frames import ArrayLike, RigidTransform, compose_grasp_pose
 
@@ -388,7 +393,8 @@ class TrackerConfig:
     bridge reports for an occluded body in W (OPT4SMART: its ``map_xyz``, default the origin).
     ``symmetry_axis_obj``: the object's axis of rotational symmetry in O (default the bottle's z axis;
     ``()`` or zeros: not symmetric, the grasp follows the full measured orientation) and
-    ``symmetry_hysteresis_rad`` how far the approach may lag the radial direction
+    ``symmetry_hysteresis_rad`` how far the approach may lag the wanted direction, ``symmetry_approach_offset_m``
+    the signed distance of the approach line from the base z-axis (0: radial)
     (:mod:`coupled_ds_ros.control.grasp_symmetry`).
     """
 
@@ -408,6 +414,7 @@ class TrackerConfig:
     occluded_position_m: tuple[float, float, float] = _ORIGIN
     symmetry_axis_obj: tuple[float, ...] = (0.0, 0.0, 1.0)
     symmetry_hysteresis_rad: float = DEFAULT_HYSTERESIS_RAD
+    symmetry_approach_offset_m: float = UR5E_APPROACH_OFFSET_M
 
     def problem(self) -> str | None:
         """Why this configuration cannot be used (for a parameter callback), or None."""
@@ -417,6 +424,8 @@ class TrackerConfig:
             return str(exc)
         if not (math.isfinite(self.symmetry_hysteresis_rad) and 0.0 <= self.symmetry_hysteresis_rad <= math.pi):
             return f"symmetry_hysteresis_rad must be in [0, π] rad, got {self.symmetry_hysteresis_rad}"
+        if not math.isfinite(self.symmetry_approach_offset_m):
+            return f"symmetry_approach_offset_m must be finite (m), got {self.symmetry_approach_offset_m}"
         if not self.expected_frame_id:
             return "expected_frame_id is empty: give the Vicon world frame (e.g. 'map' for OPT4SMART)"
         if not self.max_stamp_skew_s > 0.0:
@@ -483,7 +492,8 @@ class TargetTracker:
         self._last_stamp_s: float | None = None  # stamp of the last accepted sample
         self._track_stamp_s: float | None = None  # stamp of the last rejected (candidate-track) sample
         axis_O = symmetry_axis(c.symmetry_axis_obj)
-        self.symmetry = None if axis_O is None else SymmetricGrasp(c.T_OG, axis_O, c.symmetry_hysteresis_rad)
+        self.symmetry = None if axis_O is None else SymmetricGrasp(
+            c.T_OG, axis_O, c.symmetry_hysteresis_rad, c.symmetry_approach_offset_m)
 
     def reconfigure(self, config: TrackerConfig) -> None:
         """New settings; the history restarts (a calibration change is a jump, not a motion)."""

@@ -36,6 +36,14 @@ UR_JOINT_NAMES: tuple[str, ...] = (
     "wrist_2_joint",
     "wrist_3_joint",
 )
+#: The simulators' home (UR joint order, rad): TCP (Robotiq 2F-85 offset) at (0.40, 0.00, 0.35) m in the base
+#: frame, tool z down, elbow up and wrist 1 above wrist 2: the wrist branch in which a horizontal side grasp
+#: 10 cm above the table keeps the forearm and wrist housings off it (from the other branch, wrist 1 below
+#: wrist 2, the IK reaches the same grasp with the forearm's wrist-1 end 4.5 cm below the table plane).
+UR5E_HOME_RAD: tuple[float, ...] = (-0.3397, -1.369, 1.3161, 1.6237, 1.5708, -3.4813)
+#: The joint whose singular positions kπ (wrist 1 and wrist 3 axes aligned) the IK keeps away from
+#: (:attr:`DlsConfig.wrist_singularity_margin_rad`).
+WRIST_2_JOINT = "wrist_2_joint"
 
 #: Robotiq 2F-85 on a UR flange: grasp point between the finger pads, in tool0 (m).
 ROBOTIQ_2F85_TCP_OFFSET_M: tuple[float, float, float] = (0.0, 0.0, 0.15)
@@ -308,6 +316,12 @@ class DlsConfig:
         joint_speed_limit_rad_s: |q̇_i| bound (rad/s), also capped by the model's URDF limits.
         joint_accel_limit_rad_s2: |Δq̇_i| / dt bound per cycle (rad/s²).
         limit_margin_rad: distance from a position bound over which motion toward it slows to zero (rad).
+        wrist_singularity_margin_rad: the wrist-2 joint (:data:`WRIST_2_JOINT`) is kept this far (rad) from
+            its singular positions kπ (wrist 1 and wrist 3 axes aligned): the multiples of π on either side
+            of it act as position bounds ``kπ + m`` and ``(k+1)π − m`` (step 2 of :class:`DlsIkController`),
+            so the other joints take the motion over instead of turning the wrist through the singularity
+            into the other wrist branch (a wrist already within ``m`` of kπ is free to leave on either side).
+            0: off.
     """
 
     damping_max: float = 0.05
@@ -315,6 +329,7 @@ class DlsConfig:
     joint_speed_limit_rad_s: float = math.pi
     joint_accel_limit_rad_s2: float = 10.0
     limit_margin_rad: float = 0.2
+    wrist_singularity_margin_rad: float = 0.4
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -327,6 +342,9 @@ class DlsConfig:
                      "limit_margin_rad"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0.0 <= self.wrist_singularity_margin_rad <= 1.0:
+            raise ValueError(
+                f"wrist_singularity_margin_rad must be in [0, 1] rad, got {self.wrist_singularity_margin_rad}")
 
 
 @dataclass
@@ -406,7 +424,8 @@ class DlsIkController:
 
     1. ``q̇ = DLS(J, ẋ)`` with damping ``λ(σ_min)`` (:func:`dls_solve`): exact ``J q̇ = ẋ`` while
        ``σ_min ≥ ε``, bounded and still moving in every non-singular direction near a singularity.
-    2. Position bounds: joints moving toward a bound closer than ``limit_margin_rad`` get a weight
+    2. Position bounds (the URDF's, and for wrist 2 the band between its singular positions ``kπ`` narrowed by
+       ``wrist_singularity_margin_rad``): joints moving toward a bound closer than ``limit_margin_rad`` get a weight
        ``g_i < 1`` (:func:`toward_bound_gains`); DLS is solved again on ``J diag(√g)`` so the other
        joints take over, and the result's toward-bound components are scaled by ``g_i``.
     3. Speed: ``q̇ ← s q̇`` with one factor ``s = min(1, min_i v̄_i/|q̇_i|)`` (direction kept).
@@ -428,10 +447,15 @@ class DlsIkController:
         self._speed_limit_rad_s = np.minimum(
             self.config.joint_speed_limit_rad_s, kinematics.velocity_limit_rad_s
         )
-        self._lower = kinematics.lower_rad
-        self._upper = kinematics.upper_rad
+        self._lower_urdf = kinematics.lower_rad
+        self._upper_urdf = kinematics.upper_rad
+        self._lower = self._lower_urdf.copy()  # the bounds of this step (wrist 2's move with its position)
+        self._upper = self._upper_urdf.copy()
         self._lower_inner = self._lower + self.config.limit_margin_rad
         self._upper_inner = self._upper - self.config.limit_margin_rad
+        names = getattr(kinematics, "joint_names", ())
+        self._wrist = names.index(WRIST_2_JOINT) if (
+            WRIST_2_JOINT in names and self.config.wrist_singularity_margin_rad > 0.0) else None
         self._inv_speed_limit = 1.0 / self._speed_limit_rad_s
         self._zeros = np.zeros(n)
         self.qdot_prev_rad_s = np.zeros(n)
@@ -465,9 +489,30 @@ class DlsIkController:
         J = self.kinematics.jacobian(q)
         return self.solve(J, q, twist, dt_s)
 
+    def _wrist_bounds(self, q_wrist_rad: float) -> None:
+        """This step's bounds of wrist 2: the band ``[sπ + m, (s+1)π − m]`` it is in, within the URDF's.
+
+        A wrist already within ``m`` of its nearest singular position (it started there, or a push put it
+        there) is not held by it: it leaves on whichever side the task takes it; from outside, the band's
+        edge is a bound like the URDF's (motion toward it slows over ``limit_margin_rad``, stops at it)."""
+        i, m = self._wrist, self.config.wrist_singularity_margin_rad
+        lo, hi = self._lower_urdf[i], self._upper_urdf[i]
+        if math.isfinite(q_wrist_rad):
+            s = round(q_wrist_rad / math.pi) * math.pi  # the nearest singular position
+            d = q_wrist_rad - s
+            if d >= m:
+                lo, hi = max(lo, s + m), min(hi, s + math.pi - m)
+            elif d <= -m:
+                lo, hi = max(lo, s - math.pi + m), min(hi, s - m)
+        self._lower[i], self._upper[i] = lo, hi
+        self._lower_inner[i] = lo + self.config.limit_margin_rad
+        self._upper_inner[i] = hi - self.config.limit_margin_rad
+
     def solve(self, J: np.ndarray, q_rad: np.ndarray, twist_base: np.ndarray, dt_s: float) -> np.ndarray:
         """Steps 1–5 of the class docstring for a given Jacobian (6, n) (inputs assumed finite-shaped)."""
         cfg = self.config
+        if self._wrist is not None:
+            self._wrist_bounds(float(q_rad[self._wrist]))
         if self.compiled:  # away from every bound (the usual case): steps 1, 3, 4 in one call
             status, sigma_min, lam, speed_scale, accel_scale = dls_kernel.dls_fast_step(
                 J, q_rad, twist_base, self.qdot_prev_rad_s, self._lower_inner, self._upper_inner,

@@ -52,6 +52,10 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     P("joint_accel_limit_rad_s2", 10.0, "joint acceleration bound (one factor)", "rad/s^2", 0.1, 1000.0),
     P("limit_margin_rad", 0.2, "distance to a position bound over which motion toward it stops", "rad",
       0.001, 1.0),
+    P("wrist_singularity_margin_rad", 0.4, "wrist 2 is kept this far from its singular positions k*pi (wrist 1 and "
+      "wrist 3 axes aligned) as from a position bound (limit_margin_rad applies beyond it): the other joints take "
+      "the motion over, so the IK never turns the wrist through the singularity into the branch that puts wrist 1 "
+      "below wrist 2, next to the table; 0: off", "rad", 0.0, 1.0),
     P("robot_description", "", "URDF text; empty: the shipped UR5e. A robot_description topic message is taken "
       "at start-up (or by ~/reload_robot_description) only when its kinematics match this model",
       read_only=True),
@@ -78,8 +82,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     P("missed_grasp_backoff_m", 0.05, "after a missed grasp, back off this far along the approach axis", "m",
       0.0, 0.5),
     P("backoff_speed_m_s", 0.05, "speed of the back-off", "m/s", 0.001, 0.5),
-    P("post_grasp_lift_m", 0.0, "after GRASPED, lift the TCP this far along the base z axis (0: stay)", "m",
-      0.0, 0.5),
+    P("post_grasp_lift_m", 0.10, "after the gripper closed on the object, lift the TCP this far along the base z "
+      "axis before GRASPED (0: stay): the object comes off the table, so a grasp that does not hold shows (the "
+      "physics benchmark's success is this lift) and the object is never dragged over the table", "m", 0.0, 0.5),
     P("lift_speed_m_s", 0.05, "speed of the post-grasp lift", "m/s", 0.001, 0.5),
     P("gripper_settle_s", 1.0, "a gripper that gives no feedback (topic backend) is given this long to close "
       "before the lift (the 2F-85 closes its 85 mm in 0.6 s at 150 mm/s, 4 s at 20 mm/s)", "s", 0.0, 10.0),
@@ -93,13 +98,12 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
       0.001, 0.5),
     P("workspace_base_radius_m", 0.1, "the TCP stays this far from the base's z axis: the base and shoulder "
       "column (UR5e foot ⌀ 149 mm) and the shoulder singularity above it; 0: off", "m", 0.0, 0.5),
-    P("link_clearance_enabled", False, "keep the elbow, forearm and wrist housings above the table top "
-      "(workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (on in the "
-      "physics trials; off by default: the kinematic simulator's grasp posture puts the wrist 1/forearm housing "
-      "4.6 cm below the plane z = 0, so on it held those scenarios 7.7 cm short of the grasp)"),
-    P("link_clearance_m", 0.02, "lowest allowed height of a link housing's surface above the table top", "m",
+    P("link_clearance_enabled", True, "keep the elbow, forearm and wrist housings above the table top "
+      "(workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (a folded "
+      "arm hit the table with full torque in the physics trials otherwise)"),
+    P("link_clearance_m", 0.01, "lowest allowed height of a link housing's surface above the table top", "m",
       0.0, 0.5),
-    P("link_clearance_margin_m", 0.03, "a link's downward motion slows to zero over this distance above "
+    P("link_clearance_margin_m", 0.01, "a link's downward motion slows to zero over this distance above "
       "link_clearance_m", "m", 0.001, 0.5),
     *GRIPPER_PARAM_SPECS,
     *SOURCE_PARAM_SPECS,
@@ -115,6 +119,7 @@ def dls_config_from(values: dict[str, Any]) -> DlsConfig:
         joint_speed_limit_rad_s=values["joint_speed_limit_rad_s"],
         joint_accel_limit_rad_s2=values["joint_accel_limit_rad_s2"],
         limit_margin_rad=values["limit_margin_rad"],
+        wrist_singularity_margin_rad=values["wrist_singularity_margin_rad"],
     )
 
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from coupled_ds_ros.control.grasp_symmetry import DEFAULT_HYSTERESIS_RAD
+from coupled_ds_ros.control.grasp_symmetry import DEFAULT_HYSTERESIS_RAD, UR5E_APPROACH_OFFSET_M
 from coupled_ds_ros.control.target_monitor import Extrapolation
 from coupled_ds_ros.control.target_tracker import TrackerConfig
 from coupled_ds_ros.core.frames import RigidTransform
@@ -73,15 +73,24 @@ PARAMS = (
         "object_symmetry_axis", [0.0, 0.0, 1.0],
         "axis of rotational symmetry of the object in its frame O (default: the bottle's z axis). A grasp turned "
         "about it grasps the object as well, so the grasp orientation is chosen in that family: the approach "
-        "radial from the base z-axis (the robot's side of the object), kept within object_symmetry_hysteresis_rad "
-        "of it, and a spin of the object about its axis changes nothing. [0, 0, 0] (or []): not symmetric, the "
-        "grasp follows the full measured orientation (normalised; any length)", low=-1.0, high=1.0,
+        "from the robot's side along the line object_symmetry_approach_offset_m from the base z-axis, kept within "
+        "object_symmetry_hysteresis_rad of it, and a spin of the object about its axis changes nothing. "
+        "[0, 0, 0] (or []): not symmetric, the grasp follows the full measured orientation (normalised; any "
+        "length)", low=-1.0, high=1.0,
     ),
     ParamSpec(
         "object_symmetry_hysteresis_rad", DEFAULT_HYSTERESIS_RAD,
-        "for a symmetric object: how far the approach azimuth may lag the radial direction before it follows "
+        "for a symmetric object: how far the approach azimuth may lag the wanted direction before it follows "
         "(a backlash, so Vicon noise and small motions do not turn the grasp; it never jumps); default 5 deg",
         unit="rad", low=0.0, high=math.pi,
+    ),
+    ParamSpec(
+        "object_symmetry_approach_offset_m", UR5E_APPROACH_OFFSET_M,
+        "for a symmetric object: signed distance of the approach line from the base z-axis (> 0: left of it "
+        "looking along the approach; 0: radial). Default the UR5e's: its shoulder, elbow and wrist 1 lie in a "
+        "vertical plane 0.1333 m right of the base axis, and an approach in that plane keeps wrist 2 at pi/2, "
+        "farthest from its singularity (radial, wrist 2 reaches it for a bottle 0.40 m from the base)",
+        unit="m", low=-1.0, high=1.0,
     ),
     ParamSpec(
         "timeout_s", 0.2, "no good pose for this long: status STALE_INPUT, one zero twist",
@@ -198,6 +207,7 @@ def tracker_config_from(values: dict[str, Any]) -> TrackerConfig:
         occluded_position_m=tuple(values["occluded_position_m"]),
         symmetry_axis_obj=tuple(values["object_symmetry_axis"]),
         symmetry_hysteresis_rad=values["object_symmetry_hysteresis_rad"],
+        symmetry_approach_offset_m=values["object_symmetry_approach_offset_m"],
     )
 
 

@@ -20,12 +20,18 @@ Scenarios: ``static``, ``carried`` (a person carries the bottle, then puts it do
 (static bottle, the arm is pushed mid-way), ``occluded`` (carried with Vicon gaps), ``noisy``,
 ``teleport`` and ``paper`` (carried, pushed mid-way, settles, grasped: the seed paper's experiment).
 
+**The table.** The recorder also checks the arm's housings against the table plane (ik_node's
+``workspace_min_xyz`` z, the TCP's floor too) with the housing model of
+:mod:`coupled_ds_ros.control.link_clearance` (its points and radii): ``report.json`` has the lowest
+clearance over the run (``table_clearance``: m, which link, when); a run in which a housing went below the
+plane is a collision on a real table, and ``grasp_sim`` exits 1 (``below_table``).
+
 ``--physics --seed N``: instead of fake_vicon + ur5e_sim, ``ur5e_mujoco`` (contact physics) runs the
 randomised trial N of ``benchmarks/grasp_bench.py`` (carry path, a push as a force, Vicon noise and
 dropouts, grasp-offset error) in real time and publishes the Vicon pose on ``vicon/bottle/bottle`` in
 frame ``map`` as OPT4SMART's bridge does; the DS is fitted to the side-grasp demonstration (unless
-``--model``) and ik_node gets the lock-step trials' overrides (``post_grasp_lift_m`` 0.1 m, the
-wrist-limited ``robot_description``: ``coupled_ds_ros.sim.mujoco.trial.node_configs``). The run ends
+``--model``) and the nodes run their defaults, as the lock-step trials do
+(``coupled_ds_ros.sim.mujoco.trial.node_configs``: no override). The run ends
 once the outcome is decided (:mod:`coupled_ds_ros.sim.mujoco.outcome`); ``report.json`` has it under
 ``physics``. The gripper is ik_node's ``topic`` backend, which cannot tell a grasp from a close on
 nothing: a missed grasp is lifted empty (``closed_on_nothing``), where the lock-step runner's backend
@@ -51,10 +57,11 @@ from rclpy.executors import Executor, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from coupled_ds_ros.control.grasp_symmetry import nearest_grasp, symmetry_axis
 from coupled_ds_ros.control.state import State
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.coupled_ds import CoupledDS
-from coupled_ds_ros.core.frames import compose_grasp_pose
+from coupled_ds_ros.core.frames import RigidTransform, compose_grasp_pose
 from coupled_ds_ros.ros import realtime
 from coupled_ds_ros.ros.ds_node import DsNode
 from coupled_ds_ros.ros.ik_node import IkNode
@@ -223,15 +230,14 @@ class GraspSim:
         if physics:
             if gripper != "topic":
                 raise ValueError("--physics drives the simulated 2F-85 through the gripper topic (--gripper topic)")
-            from coupled_ds_ros.sim.mujoco.trial import DS_OVERRIDES, default_ds, node_configs
+            from coupled_ds_ros.sim.mujoco.trial import default_ds, node_configs
             from coupled_ds_ros.sim.ur5e_mujoco import Ur5eMujoco
 
             physics_scenario = "static" if scenario == "static" else "carried"  # ur5e_mujoco's two
             self.sim: Any = Ur5eMujoco(parameter_overrides=_params({"seed": seed, "scenario": physics_scenario}), **kw)
             spec = self.sim.spec
             self.scenario = Scenario({}, duration_s=spec.duration_s)
-            ik_params.update(node_configs(spec.lift_m, spec.lift_speed_m_s).ik_overrides)
-            ds_params.update(DS_OVERRIDES)
+            ik_params.update(node_configs(spec.lift_m, spec.lift_speed_m_s).ik_overrides)  # none: the defaults
             ds = ds or default_ds("side")
         else:
             vicon = {"seed": seed, **self.scenario.vicon}
@@ -288,10 +294,19 @@ class GraspSim:
             self.executor.add_node(node)
         cfg = tracker_config_from(default_values())  # the true calibration, whatever the scenario gives the node
         self._T_bW, self._T_OG = cfg.T_bW, cfg.T_OG
+        self._axis_O = symmetry_axis(cfg.symmetry_axis_obj)
         self.rows: list[list[Any]] = []
         self.time_to_grasp_s: float | None = None
         self._missed_at_warmup: int | None = None  # DDS discovery makes the first second irregular
         self.error_at_grasp: tuple[float, float] | None = None  # (m, rad) to the true grasp pose
+        from coupled_ds_ros.control.link_clearance import LinkClearance
+        from coupled_ds_ros.core.kinematics import ArmKinematics
+        from coupled_ds_ros.ros.ik_params import PARAM_SPECS as IK_SPECS
+
+        table_z_m = float(next(p.default for p in IK_SPECS if p.name == "workspace_min_xyz")[2])
+        self._housings = LinkClearance(ArmKinematics.from_default(), table_z_m=table_z_m)
+        self.table_clearance: dict[str, Any] = {"lowest_m": math.inf, "link": "", "at_s": None,
+                                                "table_z_m": table_z_m}
         self._t0 = time.monotonic()
         self.recorder.create_timer(1.0 / log_rate_hz, self._record)
 
@@ -302,14 +317,17 @@ class GraspSim:
 
     def true_grasp_pose(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(grasp position, grasp quaternion, bottle position) in the base frame at scenario time t_s
-        (physics: the bottle now; the MuJoCo world is the base frame)."""
+        (physics: the bottle now; the MuJoCo world is the base frame). For a symmetric object (target_node's
+        default ``object_symmetry_axis``) the grasp is the member of its family about the axis nearest the
+        TCP's orientation now: every member grasps the bottle as well (control/grasp_symmetry)."""
         if self.vicon is None:
             p_O, q_O = self.sim.world.bottle_pose()
-            p_G, q_G = compose_grasp_pose(self._T_bW, p_O, q_O, self._T_OG)
-            return p_G, q_G, p_O
-        p_WO, q_WO = self.vicon.motion.true_pose_at(t_s)
-        p_G, q_G = compose_grasp_pose(self._T_bW, p_WO, q_WO, self._T_OG)
-        return p_G, q_G, self._T_bW.apply(p_WO)
+            p_bO, q_bO = compose_grasp_pose(self._T_bW, p_O, q_O, RigidTransform.identity())
+        else:
+            p_WO, q_WO = self.vicon.motion.true_pose_at(t_s)
+            p_bO, q_bO = compose_grasp_pose(self._T_bW, p_WO, q_WO, RigidTransform.identity())
+        p_G, q_G = nearest_grasp(p_bO, q_bO, self._T_OG, self._axis_O, self.sim.tcp_pose()[1])
+        return p_G, q_G, p_bO
 
     def _record(self) -> None:
         t = time.monotonic() - self._t0
@@ -317,6 +335,9 @@ class GraspSim:
         p_G, q_G, p_O = self.true_grasp_pose(t)
         err_p = float(np.linalg.norm(p_E - p_G))
         err_q = float(quat.distance(q_E, q_G))
+        lowest_m, link = self._housings.lowest(self.sim.q_rad)  # UR order = the shipped URDF's model order
+        if lowest_m < self.table_clearance["lowest_m"]:
+            self.table_clearance.update(lowest_m=lowest_m, link=link, at_s=round(t, 3))
         if self._missed_at_warmup is None and t >= WARMUP_S:
             self._missed_at_warmup = self.ds.missed_cycles
         if self.time_to_grasp_s is None and self.ik.supervisor.gripper_close_requests > 0:
@@ -406,6 +427,8 @@ class GraspSim:
             "final_reason": self.ik.supervisor.reason,
             "grasp_gate": self.ik.supervisor.grasp_gate(self.ik.supervisor.last_step_s),
             "duration_s": last[0] if last else 0.0,
+            "table_clearance": dict(self.table_clearance),
+            "below_table": bool(self.table_clearance["lowest_m"] < 0.0),
         }
 
     def _spin_bag(self) -> None:
@@ -594,6 +617,11 @@ def main(argv: list[str] | None = None) -> int:
         o = r["physics"]
         print(f"physics trial seed {args.seed}: " + ("success" if o["success"] else f"{o['failure']}: {o['detail']}"))
         return 0 if o["success"] else 1
+    c = r["table_clearance"]
+    print(f"lowest arm housing {c['lowest_m'] * 1000:.1f} mm above the table plane ({c['link']}, t = {c['at_s']} s)")
+    if r["below_table"]:
+        print("grasp_sim: failed: an arm housing went below the table plane (a collision on a real table)")
+        return 1
     return 0 if r["grasped"] and r["grasp_closed_count"] == 1 else 1
 
 

@@ -48,7 +48,7 @@ from std_msgs.msg import Float64MultiArray
 
 from coupled_ds_ros.control.gripper import ROBOTIQ_2F85_CLOSED_RAD, is_close_command
 from coupled_ds_ros.core import quaternion as quat
-from coupled_ds_ros.core.kinematics import ROBOTIQ_2F85_TCP_OFFSET_M, UR_JOINT_NAMES, ArmKinematics
+from coupled_ds_ros.core.kinematics import ROBOTIQ_2F85_TCP_OFFSET_M, UR5E_HOME_RAD, UR_JOINT_NAMES, ArmKinematics
 from coupled_ds_ros.ros import interfaces as io
 from coupled_ds_ros.ros.interfaces import command_qos
 from coupled_ds_ros.ros.params import DeclaredParams, ParamSpec
@@ -57,7 +57,7 @@ from coupled_ds_ros.ros.runtime import control_timer, spin_until_shutdown
 GRIPPER_JOINT = "robotiq_85_left_knuckle_joint"
 GRIPPER_RANGE_RAD = (0.0, 0.8)
 #: TCP ≈ (0.50, 0.13, 0.30) m in base_link, tool z pointing down, σ_min(J) ≈ 0.22.
-DEFAULT_INITIAL_POSITIONS_RAD = (0.0, -1.55, 1.64, -1.67, -1.57, 0.0)
+DEFAULT_INITIAL_POSITIONS_RAD = UR5E_HOME_RAD  # the physics trials' home too (core.kinematics)
 THROTTLE_S = 2.0
 PUSH_DURATION_S = 0.2  # s, how long a push takes (at least)
 PUSH_MAX_JOINT_SPEED_RAD_S = 3.0  # rad/s, the fastest a push moves a joint (the UR5e's own limit is π)

@@ -11,8 +11,8 @@ objects in lock-step on the simulated clock, wired as the composed ``grasp_contr
     ──joint velocities──> PhysicsWorld
 
 The decisions are the shipped objects' with the nodes' default parameters (:func:`node_configs`, read
-from the nodes' parameter declarations), except ``post_grasp_lift_m`` (0 for the nodes, the trial's
-``lift_m`` here: the success criterion needs the lift). The gripper is :class:`PhysicsGripper`, a
+from the nodes' parameter declarations), without any override: the success criterion's lift is ik_node's
+default ``post_grasp_lift_m``. The gripper is :class:`PhysicsGripper`, a
 non-blocking backend that stops the arm, commands the simulated 2F-85 and steps the world until the
 fingers stop, then reports whether they stopped on an object (as the Robotiq socket backend's ``gOBJ``).
 Only the transport is missing.
@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import functools
 import math
-import re
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -33,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
+from coupled_ds_ros.control.grasp_symmetry import nearest_grasp, symmetry_axis
 from coupled_ds_ros.control.gripper import GripperResult
 from coupled_ds_ros.control.ik_supervisor import IkConfig, IkSupervisor
 from coupled_ds_ros.control.state import State
@@ -41,53 +41,28 @@ from coupled_ds_ros.control.target_tracker import TrackerConfig
 from coupled_ds_ros.control.workspace import Workspace
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.coupled_ds import CoupledDS
-from coupled_ds_ros.core.frames import RigidTransform, compose_grasp_pose
-from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES, ArmKinematics, DlsConfig
+from coupled_ds_ros.core.frames import RigidTransform
+from coupled_ds_ros.core.kinematics import UR5E_HOME_RAD, UR_JOINT_NAMES, ArmKinematics, DlsConfig
 from coupled_ds_ros.sim.mujoco.carry import CarryPath, random_carry
 from coupled_ds_ros.sim.mujoco.outcome import Criterion, OutcomeMonitor
 from coupled_ds_ros.sim.mujoco.scene import SceneConfig
 from coupled_ds_ros.sim.mujoco.vicon import VICON_FRAME_ID, ViconModel
 from coupled_ds_ros.sim.mujoco.world import PUSH_LINKS, PhysicsWorld, Push
 
-#: Home of the physics trials: TCP at (0.40, 0.00, 0.35) m, tool z down (ur5e_sim's start orientation),
-#: behind the region where the bottle is carried (as the demonstration starts behind its grasp), elbow
-#: up and wrist 1 above wrist 2, the branch in which a horizontal side grasp 10 cm above the table keeps
-#: the wrist off the table (the other wrist branch puts wrist 1 at table height).
-Q0_RAD = (-0.3397, -1.369, 1.3161, 1.6237, 1.5708, -3.4813)
+#: Home of the physics trials: the simulators' home (core.kinematics.UR5E_HOME_RAD), behind the region where
+#: the bottle is carried (as the demonstration starts behind its grasp).
+Q0_RAD = UR5E_HOME_RAD
 #: target_node's default grasp offset T_OG: TCP on the bottle axis, approach along +x_O, fingers along y_O.
 GRASP_OFFSET = RigidTransform(np.zeros(3), np.array([math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0]))
 CONTROL_DT_S = 0.002  # the nodes' 500 Hz
-#: Wrist 2 range of the trials' robot description (rad; the shipped URDF allows ±2π): the wrist-up branch
-#: of :data:`Q0_RAD`, 0.4 rad away from the wrist singularity at 0 and π. Without it the DLS followed the
-#: DS's turn of the gripper through wrist 2 = 0 into the branch that puts wrist 1 below wrist 2, and the
-#: forearm or the upper arm hit the table (5 of seeds 0–29 ``unsafe``, measured; docs/grasping.md). A
-#: user sets the same with a ``robot_description`` (URDF) whose joint limits keep the wrist branch.
-WRIST_2_RANGE_RAD = (0.4, math.pi - 0.4)
 #: The controllers' clock is the simulated time plus this (s): a zero header stamp means "unstamped".
 CLOCK_OFFSET_S = 1000.0
 
 
 DEMONSTRATIONS = ("side", "default")
-#: ds_node parameters of the physics trials that differ from their defaults (grasp_sim --physics sets them
-#: too): an 8 cm stand-off behind a moving bottle (5 cm: the 2F-85's fingertips, 2 cm past the TCP, were
-#: level with the bottle's widest section and a lateral tracking error touched it: 16 pushed_away of 100 with
-#: the 0.2 s target timeout, docs/grasping.md). Not the node default: with the kinematic simulator's default
-#: demonstration 8 cm left grasp_sim's carried scenario 6.2 mm short of its close gate (cause not yet found).
-DS_OVERRIDES: dict[str, Any] = {"standoff_m": 0.08}
-
-
-@functools.cache
-def trial_robot_description() -> str:
-    """The package's ``urdf/ur5e.urdf`` with wrist 2 limited to :data:`WRIST_2_RANGE_RAD` (URDF text)."""
-    from coupled_ds_ros.paths import urdf_file
-
-    text = urdf_file("ur5e.urdf").read_text(encoding="utf-8")
-    block = re.search(r'<joint name="wrist_2_joint".*?</joint>', text, re.S)
-    if block is None:
-        raise ValueError("urdf/ur5e.urdf has no wrist_2_joint")
-    lo, hi = WRIST_2_RANGE_RAD
-    limited = re.sub(r'lower="[^"]*" upper="[^"]*"', f'lower="{lo!r}" upper="{hi!r}"', block.group(0), count=1)
-    return text[:block.start()] + limited + text[block.end():]
+#: ds_node parameters of the physics trials that differ from their defaults: none (the trials run what ships).
+#: Kept, empty, for what reads it (grasp_sim --physics passes it to ds_node).
+DS_OVERRIDES: dict[str, Any] = {}
 
 
 @functools.cache
@@ -194,25 +169,26 @@ class NodeConfigs:
     dls: DlsConfig
     workspace: Workspace
     kinematics: ArmKinematics
-    #: the ik_node parameters that differ from their defaults (what grasp_sim --physics sets too)
+    #: the ik_node parameters that differ from their defaults (what grasp_sim --physics sets too; empty for
+    #: the randomised trials)
     ik_overrides: dict[str, Any]
     #: target_node's prediction through Vicon dropouts
     extrapolation: Extrapolation = field(default_factory=Extrapolation)
 
 
-def node_configs(lift_m: float = 0.0, lift_speed_m_s: float = 0.05) -> NodeConfigs:
+def node_configs(lift_m: float | None = None, lift_speed_m_s: float | None = None) -> NodeConfigs:
     """What ``target_node``, ``ds_node`` and ``ik_node`` run with by default (their declared parameter
-    defaults, the values ``config/*.yaml`` holds), except :data:`DS_OVERRIDES` and for ik_node:
-    ``post_grasp_lift_m`` = ``lift_m`` (m), ``lift_speed_m_s`` (m/s), ``robot_description`` =
-    :func:`trial_robot_description` and ``link_clearance_enabled`` (the links kept off the table: a folded arm
-    hit it with full torque). Imports the parameter modules (rclpy, no DDS traffic)."""
+    defaults, the values ``config/*.yaml`` holds). ``lift_m`` / ``lift_speed_m_s``: the trial's lift (m, m/s),
+    set as ik_node's ``post_grasp_lift_m`` / ``lift_speed_m_s`` only where they differ from those defaults
+    (the randomised trials lift what ik_node lifts by default: no override). Imports the parameter modules
+    (rclpy, no DDS traffic)."""
     from coupled_ds_ros.ros import ds_node, ik_params, target_params
 
     tv = target_params.default_values()
     dv = {s.name: s.default for s in ds_node.PARAMS}
     iv = {s.name: s.default for s in ik_params.PARAM_SPECS}
-    overrides = {"post_grasp_lift_m": lift_m, "lift_speed_m_s": lift_speed_m_s,
-                 "robot_description": trial_robot_description(), "link_clearance_enabled": True}
+    asked = {"post_grasp_lift_m": lift_m, "lift_speed_m_s": lift_speed_m_s}
+    overrides = {k: v for k, v in asked.items() if v is not None and v != iv[k]}
     iv.update(overrides)
     dv.update(DS_OVERRIDES)
     kin = ik_params.kinematics_from(iv, *ik_params.configured_urdf(iv))
@@ -331,9 +307,14 @@ class TrialResult:
 
 
 def true_grasp_pose(world: PhysicsWorld) -> tuple[np.ndarray, np.ndarray]:
-    """Grasp pose on the real bottle (its true frame O composed with the grasp offset), base frame."""
+    """Grasp pose on the real bottle (its true frame O composed with the grasp offset), base frame; the bottle
+    being symmetric about its z axis (target_node's default ``object_symmetry_axis``), the member of the grasp
+    family about that axis nearest the TCP's orientation now (every member grasps the bottle as well)."""
     p, q = world.bottle_pose()
-    return compose_grasp_pose(RigidTransform.identity(), p, q, GRASP_OFFSET)
+    return nearest_grasp(p, q, GRASP_OFFSET, _BOTTLE_AXIS, world.tcp_pose()[1])
+
+
+_BOTTLE_AXIS = symmetry_axis(TrackerConfig().symmetry_axis_obj)  # target_node's default, the bottle's z
 
 
 class LockstepRun:
