@@ -34,6 +34,7 @@ from coupled_ds_ros.sim.mujoco.trial import (  # noqa: E402
     DS_OVERRIDES,
     TrialResult,
     default_ds,
+    node_configs,
     random_trial,
     run_trial,
 )
@@ -48,17 +49,16 @@ FIXES = {
     Failure.CLOSED_ON_NOTHING: "the bottle was not between the pads at the close: tighter close tolerance, or "
                                "re-check the target pose just before closing.",
     Failure.SLIPPED: "more grip force, or a slower lift.",
-    Failure.TIMED_OUT: "the close gate (target at rest, 5 mm / 0.05 rad for 0.3 s) never held. One cause, seen in "
-                       "replays: the DS turned the gripper from pointing down towards the side grasp while the TCP "
-                       "was still ~0.35 m from the base, wrist 2 reached the trials' 0.4 rad bound, and the other "
-                       "five joints folded the arm (shoulder lift past −π, elbow ≈ 3 rad) instead of reaching out; "
-                       "the link clearance keeps it off the table and it stays there. What would fix that: reach "
-                       "out before turning (the demonstration, or a home further from the base), or an IK that "
-                       "changes the posture to leave the wrist-2 bound. Else look at the target-speed gate "
-                       "against the Vicon noise.",
+    Failure.TIMED_OUT: "the close gate (target at rest, 5 mm / 0.05 rad for 0.3 s) never held. Look at the "
+                       "replay's posture: the IK keeps wrist 2 0.4 rad from its singularity (ik_node "
+                       "wrist_singularity_margin_rad) and the housings above the table (link_clearance_enabled); "
+                       "when the DS's turn of the gripper asks for wrist 2 at that bound, the other five joints "
+                       "take the motion over and can fold the arm (shoulder pan and lift turning by radians) "
+                       "instead of reaching out. Else look at the target-speed gate against the Vicon noise.",
     Failure.UNSAFE: "a joint torque or speed limit was exceeded (a real UR would protective-stop): a push, or a "
                     "link on something the IK's link clearance does not cover (it keeps the UR5e's elbow, "
-                    "forearm and wrist housings 2 cm above the table top; look at the replay's posture).",
+                    "forearm and wrist housings link_clearance_m above the table top; look at the replay's "
+                    "posture).",
 }
 
 
@@ -99,7 +99,15 @@ def node_defaults(node: str, name: str) -> float:
     return float(next(s.default for s in specs if s.name == name))
 
 
-def write_report(results: list[TrialResult], path: Path, command: str, wall_s: float, demonstration: str) -> str:
+def ik_default(name: str) -> float:
+    """The declared default of ik_node's parameter ``name``."""
+    from coupled_ds_ros.ros import ik_params
+
+    return float(next(s.default for s in ik_params.PARAM_SPECS if s.name == name))
+
+
+def write_report(results: list[TrialResult], path: Path, command: str, wall_s: float, demonstration: str,
+                 jobs: int = 1) -> str:
     n = len(results)
     ok = [r for r in results if r.success]
     k = len(ok)
@@ -112,7 +120,11 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
     pushes_ok = sorted(r.spec["push"]["magnitude_n"] for r in ok if r.spec["push"])
     pushes_fail = sorted(r.spec["push"]["magnitude_n"] for r in results if not r.success and r.spec["push"])
     sim_s = sum(r.sim_time_s for r in results)
-    so = f"{DS_OVERRIDES['standoff_m'] * 100:g}"
+    so = f"{node_defaults('ds_node', 'standoff_m') * 100:g}"
+    lift = f"{ik_default('post_grasp_lift_m') * 100:g}"
+    ik_over = node_configs().ik_overrides
+    overrides = ("no override" if not (DS_OVERRIDES or ik_over) else
+                 "these overrides: " + ", ".join(f"`{k}` = {v!r}" for k, v in {**DS_OVERRIDES, **ik_over}.items()))
     ex = f"{node_defaults('target_node', 'extrapolate_s'):g}"
     lines = [
         "# Grasp success in contact physics",
@@ -124,7 +136,9 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
         "```",
         "",
         f"MuJoCo {_mujoco_version()}, Python {platform.python_version()}, {os.cpu_count()} CPUs; "
-        f"{n} trials, {sim_s:.0f} s simulated in {wall_s:.0f} s wall ({sim_s / max(wall_s, 1e-9):.1f}× real time, "
+        f"{n} trials, {sim_s:.0f} s simulated in {wall_s:.0f} s wall"
+        + (f" over {jobs} processes" if jobs > 1 else "")
+        + f" ({sim_s / max(wall_s, 1e-9):.1f}× real time, "
         f"lock-step, no DDS). DS fitted to the `{demonstration}` demonstration.",
         "",
         "## Result",
@@ -208,17 +222,13 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
         "0.5 kg Ø 65 × 200 mm bottle (friction 0.5 on the table), a mocap hand welded to it until the put-down.",
         "- Control: the package's own control objects wired as the composed `grasp_controller` wires them "
         "(TargetMonitor → DsController → IkSupervisor, coupled_ds_ros/sim/mujoco/trial.py), in lock-step at "
-        f"500 Hz with the nodes' declared parameter defaults (the target extrapolated with its twist through "
-        f"Vicon dropouts for up to {ex} s, DS stand-off 5 cm behind a moving target, close "
-        "after 0.3 s within 5 mm / 0.05 rad of a target at rest, missed-grasp retry), except ds_node's "
-        f"`standoff_m` {so} cm (`DS_OVERRIDES` in trial.py: at 5 cm the fingertips touched carried bottles) and "
-        "three ik_node "
-        "parameters: `post_grasp_lift_m` 0.10 (default 0: the criterion needs the lift), "
-        "`link_clearance_enabled` true (default false; the elbow, forearm and wrist housings kept 2 cm above the "
-        "table: a folded arm hit it with full torque) and a "
-        "`robot_description` that limits wrist 2 to [0.4, π − 0.4] rad (the shipped URDF allows ±2π; why: "
-        "`WRIST_2_RANGE_RAD` in trial.py — without it the IK can turn wrist 2 through its singularity into "
-        "the branch that puts wrist 1 below wrist 2, next to the table). The gripper "
+        f"500 Hz with the nodes' declared parameter defaults and {overrides}: the values `config/*.yaml` ships "
+        f"(among them: the target extrapolated with its twist through Vicon dropouts for up to {ex} s, the "
+        "bottle's grasp chosen about its axis (target_node `object_symmetry_axis`), DS stand-off "
+        f"{so} cm behind a moving target, close after 0.3 s within 5 mm / 0.05 rad of a target at rest, "
+        f"missed-grasp retry, a {lift} cm lift after the close (ik_node `post_grasp_lift_m`), the links kept "
+        "`link_clearance_m` above the table, wrist 2 kept `wrist_singularity_margin_rad` from its "
+        "singularity, the shipped `urdf/ur5e.urdf`; docs/method.md says why). The gripper "
         "backend closes the simulated 2F-85 and reports whether the fingers stopped on an object, as the "
         "Robotiq socket backend does. Vicon at 100 Hz in frame `map` as OPT4SMART's bridge reports it "
         "(zeros + identity when fewer than 3 of the 4 markers are seen by 2 of 8 cameras, or in a scripted "
@@ -229,6 +239,12 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
     return text
+
+
+def _trial(job: tuple[int, str]) -> TrialResult:
+    """One trial (seed, demonstration), in this process or a worker's (the DS is fitted once per process)."""
+    seed, demonstration = job
+    return run_trial(random_trial(seed), ds=default_ds(demonstration))
 
 
 def _mujoco_version() -> str:
@@ -246,6 +262,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", type=Path, default=ROOT / "docs" / "grasping.md")
     parser.add_argument("--json", type=Path, help="also write every trial's result as JSON")
     parser.add_argument("-v", "--verbose", action="store_true", help="print a trace (with --seed)")
+    parser.add_argument("--jobs", type=int, default=1, help="worker processes the trials are spread over (each "
+                        "trial is seeded and lock-stepped: the results do not depend on it)")
     args = parser.parse_args(argv)
     ds = default_ds(args.demonstration)
     if args.seed is not None:
@@ -255,17 +273,29 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"seed": r.seed, "outcome": r.outcome, "time_to_grasp_s": r.time_to_grasp_s,
                           "close_error_m": r.close_error_m, "spec": r.spec, "vicon": r.vicon}, indent=2))
         return 0 if r.success else 1
+    if args.jobs < 1:
+        parser.error(f"--jobs must be ≥ 1, got {args.jobs}")
     wall0 = time.perf_counter()
     results = []
-    for seed in range(args.first_seed, args.first_seed + args.trials):
-        r = run_trial(random_trial(seed), ds=ds)
+    seeds = range(args.first_seed, args.first_seed + args.trials)
+    if args.jobs == 1:
+        trials = (_trial((seed, args.demonstration)) for seed in seeds)
+    else:
+        import multiprocessing
+
+        pool = multiprocessing.get_context("spawn").Pool(args.jobs)
+        trials = pool.imap(_trial, [(seed, args.demonstration) for seed in seeds])
+    for r in trials:
         results.append(r)
-        print(f"seed {seed:4d}: {'success' if r.success else r.failure:<18} {r.outcome['detail']}", flush=True)
+        print(f"seed {r.seed:4d}: {'success' if r.success else r.failure:<18} {r.outcome['detail']}", flush=True)
+    if args.jobs > 1:
+        pool.close()
+        pool.join()
     wall = time.perf_counter() - wall0
     cmd = "make grasp-bench" if (args.trials, args.first_seed, args.demonstration) == (100, 0, "side") else (
         f"python benchmarks/grasp_bench.py --trials {args.trials} --first-seed {args.first_seed} "
         f"--demonstration {args.demonstration} --output {args.output}")
-    write_report(results, args.output, cmd, wall, args.demonstration)
+    write_report(results, args.output, cmd, wall, args.demonstration, args.jobs)
     if args.json:
         args.json.write_text(json.dumps([{"seed": r.seed, "outcome": r.outcome, "time_to_grasp_s": r.time_to_grasp_s,
                                           "close_error_m": r.close_error_m, "close_error_rad": r.close_error_rad,

@@ -164,6 +164,8 @@
     ik.grasp_max_target_angular_speed_rad_s: 0.3
     # ... continuously for this long [s]
     ik.grasp_dwell_s: 0.3
+    # the close gate judges the TCP against the grasp pose low-passed with this time constant (the DS follows the raw one): Vicon noise alone must not restart the dwell; 0: raw [s]
+    ik.grasp_target_smoothing_s: 0.1
     # closes on nothing (a missed grasp: open, back off, approach again) before FAULT
     ik.max_grasp_attempts: 3
     # after a missed grasp, back off this far along the approach axis [m]
@@ -190,7 +192,7 @@
     ik.workspace_base_radius_m: 0.1
     # keep the elbow, forearm and wrist housings above the table top (workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (a folded arm hit the table with full torque in the physics trials otherwise)
     ik.link_clearance_enabled: true
-    # lowest allowed height of a link housing's surface above the table top [m]
+    # lowest allowed height of a link housing's surface above the table top (with link_clearance_margin_m 1 cm each: a grasp 9 cm above the table puts wrist 2's housing 3 cm above it, and a clearance zone reaching higher held the approach short of the grasp) [m]
     ik.link_clearance_m: 0.01
     # a link's downward motion slows to zero over this distance above link_clearance_m [m]
     ik.link_clearance_margin_m: 0.01

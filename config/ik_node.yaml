@@ -64,6 +64,8 @@
     grasp_max_target_angular_speed_rad_s: 0.3
     # ... continuously for this long [s]
     grasp_dwell_s: 0.3
+    # the close gate judges the TCP against the grasp pose low-passed with this time constant (the DS follows the raw one): Vicon noise alone must not restart the dwell; 0: raw [s]
+    grasp_target_smoothing_s: 0.1
     # closes on nothing (a missed grasp: open, back off, approach again) before FAULT
     max_grasp_attempts: 3
     # after a missed grasp, back off this far along the approach axis [m]
@@ -90,7 +92,7 @@
     workspace_base_radius_m: 0.1
     # keep the elbow, forearm and wrist housings above the table top (workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (a folded arm hit the table with full torque in the physics trials otherwise)
     link_clearance_enabled: true
-    # lowest allowed height of a link housing's surface above the table top [m]
+    # lowest allowed height of a link housing's surface above the table top (with link_clearance_margin_m 1 cm each: a grasp 9 cm above the table puts wrist 2's housing 3 cm above it, and a clearance zone reaching higher held the approach short of the grasp) [m]
     link_clearance_m: 0.01
     # a link's downward motion slows to zero over this distance above link_clearance_m [m]
     link_clearance_margin_m: 0.01

@@ -7,7 +7,14 @@ import pytest
 from coupled_ds_ros.sim.grasp_sim import LOG_COLUMNS, SCENARIOS, run_scenario, write_outputs
 
 
-@pytest.mark.parametrize("scenario", ["static", "carried", "pushed", "occluded"])
+def _assert_above_the_table(r: dict) -> None:
+    """No arm housing (control/link_clearance's model) went below the table plane during the run."""
+    c = r["table_clearance"]
+    assert not r["below_table"] and 0.0 <= c["lowest_m"] < 1.0, f"{r['scenario']}: {c}"
+    assert c["link"], c
+
+
+@pytest.mark.parametrize("scenario", ["static", "carried", "pushed", "occluded", "paper"])
 def test_scenario_converges_and_closes_the_gripper_exactly_once(scenario, ros_context, default_ds, tmp_path):
     # 250 Hz keeps the five Python nodes comfortably real-time on a loaded 2-core CI machine.
     # A generous deadline (the run ends 1.5 s after the grasp): a starved loop is slower, not wrong.
@@ -21,13 +28,14 @@ def test_scenario_converges_and_closes_the_gripper_exactly_once(scenario, ros_co
     assert r["orientation_error_at_grasp_rad"] <= 0.1
     assert r["max_joint_speed_rad_s"] <= r["joint_speed_limit_rad_s"] + 1e-9
     assert r["joint_speed_violations"] == 0
+    _assert_above_the_table(r)
     if scenario == "pushed":
         assert r["pushes_applied"] == 1
     if scenario == "occluded":
         assert r["vicon_dropped"].get("occluded", 0) > 0  # the gaps really happened
     data = np.array([row[:22] for row in run.rows], dtype=float)
     assert np.isfinite(data).all()
-    if scenario in ("carried", "occluded"):
+    if scenario in ("carried", "occluded", "paper"):
         # It grasped only after the bottle was put down, and it tracked the bottle while carried.
         assert r["time_to_grasp_s"] > 8.0
     paths = write_outputs(run, tmp_path)
@@ -47,6 +55,7 @@ def test_the_composed_controller_grasps_like_the_three_nodes(ros_context, defaul
     assert r["grasped"] and r["grasp_closed_count"] == 1 and r["converged"], why
     assert r["time_to_grasp_s"] > 8.0  # after the bottle was put down
     assert r["joint_speed_violations"] == 0
+    _assert_above_the_table(r)
 
 
 def test_the_urcap_socket_fake_grasps_the_bottle_and_the_object_is_detected(ros_context, default_ds):

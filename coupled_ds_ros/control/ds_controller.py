@@ -7,18 +7,18 @@ Per :meth:`DsController.step` (SPEC §2.6, §2.8), all poses in the robot base f
     ──> + target feedforward (v_G, ω_G), saturated (one factor)
     ──> v_E = R_G ẋ′ + v_G + ω_G × (p_E − p_G), ω_E = R_G ω′ + ω_G
 
-**Stand-off while the target moves.** A DS converging onto a bottle that a person carries rides with the
-open fingers a few millimetres from it, and any tracking error (a push, a Vicon dropout while the person
-walks on) makes them touch it. So while the target moves faster than ``standoff_speed_m_s`` the attractor
-is held ``standoff_m`` behind the grasp pose along the approach axis (−z of the grasp frame G); once the
-target has rested for ``standoff_hold_s`` the stand-off shrinks to zero at ``standoff_rate_m_s`` (the
-attractor moves smoothly, the DS approaches the last centimetres as demonstrated). ``standoff_m = 0``
-turns it off. "Moves" is the **average** speed over the last ``standoff_hold_s`` (at least 0.1 s) above
-``standoff_speed_m_s`` (the grasp position travelled more than ``standoff_speed_m_s × window`` since the
-sample one window ago), or the target twist above twice that (a fast motion is seen at once); "rested"
-is neither, for a whole window. The instantaneous twist estimate alone is too noisy for the threshold:
-under 1 mm of Vicon noise it exceeds 0.015 m/s in ~40 % and 0.03 m/s in ~1 % of the frames of a still
-bottle, and stays below 0.045 m/s (measured over 30 s), so a threshold of 0.03 on it either never lets
+**Stand-off while the target moves.** A DS converging onto a bottle that a person carries rides with the open
+fingers a few millimetres from it, and any tracking error (a push, a Vicon dropout while the person walks on)
+makes them touch it. So while the target moves faster than ``standoff_speed_m_s`` the attractor is held
+``standoff_m`` behind the grasp pose along the approach axis (−z of the grasp frame G); once the target has
+rested for ``standoff_hold_s`` the stand-off shrinks to zero at ``standoff_rate_m_s`` (the attractor moves
+smoothly, the DS approaches the last centimetres as demonstrated). ``standoff_m = 0`` turns it off. "Moves" is
+the **average** speed over the last ``standoff_hold_s`` (at least 0.1 s) above ``standoff_speed_m_s`` (between
+the means of the window's oldest and newest quarters of samples:
+:meth:`DsController.target_window_speed_m_s`), or the target twist above twice that (a fast motion is seen at
+once); "rested" is neither, for a whole window. The instantaneous twist estimate alone is too noisy for the
+threshold: under 1 mm of Vicon noise it exceeds 0.015 m/s in ~40 % and 0.03 m/s in ~1 % of the frames of a
+still bottle, and stays below 0.045 m/s (measured over 30 s), so a threshold of 0.03 on it either never lets
 the stand-off go or snaps it back 5 cm in the middle of the final approach.
 
 Inputs are checked on arrival with the package's one input policy (:mod:`coupled_ds_ros.control.inputs`):
@@ -108,6 +108,7 @@ class DsController:
         self.source_fault = ""  # set by the node's graph check: an input with more than one source
         self.standoff_now_m = 0.0  # the current stand-off along −z_G (m)
         self._recent: deque[tuple[float, np.ndarray]] = deque()  # (receipt s, p_G m) over one window
+        self._speed_cache: tuple[int, float, float] = (0, 0.0, 0.0)  # (samples, newest stamp s, speed m/s)
         self._moving_s: float | None = None  # when the target was last seen moving
         self._last_step_s: float | None = None
         self.rejected: dict[str, int] = {"target": 0, "target_twist": 0, "ee_pose": 0}
@@ -289,11 +290,31 @@ class DsController:
         return DsOutput(twist, State.CONVERGED, "at the grasp pose") if near else DsOutput(twist, State.TRACKING, "")
 
     def target_window_speed_m_s(self) -> tuple[float, float]:
-        """(average speed of the grasp position over the last window, m/s; span of the samples held, s)."""
-        if len(self._recent) < 2:
+        """(average speed of the grasp position over the last window, m/s; span of the samples held, s).
+
+        The distance between the mean of the newest quarter of the window's samples and the mean of the oldest
+        quarter, over the time between their mean stamps: exact for a steady motion, and under Vicon noise
+        σ per axis ~√(k/2) times steadier than the two end samples alone (k samples a quarter; with 2 mm noise
+        at 200 Hz the end samples' difference exceeded 0.03 m/s over 0.3 s in ~2 % of the frames of a still
+        bottle, so the stand-off never let go: grasp_sim's noisy scenario)."""
+        recent = self._recent
+        n = len(recent)
+        if n < 2:
             return 0.0, 0.0
-        (t0, p0), (t1, p1) = self._recent[0], self._recent[-1]
-        return float(np.linalg.norm(p1 - p0)) / self._standoff_window_s, t1 - t0
+        span = recent[-1][0] - recent[0][0]
+        if self._speed_cache[0] == n and self._speed_cache[1] == recent[-1][0]:
+            return self._speed_cache[2], span
+        k = max(1, n // 4)
+        t_old = p_old = t_new = p_new = 0.0
+        for i in range(k):
+            t_old += recent[i][0]
+            p_old = p_old + recent[i][1]
+            t_new += recent[n - 1 - i][0]
+            p_new = p_new + recent[n - 1 - i][1]
+        dt = max((t_new - t_old) / k, 0.5 * self._standoff_window_s)  # a window still filling: not a rate
+        speed = float(np.linalg.norm(p_new - p_old)) / k / dt
+        self._speed_cache = (n, recent[-1][0], speed)
+        return speed, span
 
     def _standoff(self, now_s: float) -> float:
         """The stand-off (m) for this tick: full while the target moves, shrinking once it has rested."""

@@ -89,6 +89,7 @@ class IkConfig(FromValues):
     grasp_max_target_speed_m_s: float = 0.03
     grasp_max_target_angular_speed_rad_s: float = 0.3
     grasp_dwell_s: float = 0.3
+    grasp_target_smoothing_s: float = 0.1
     max_grasp_attempts: int = 3
     missed_grasp_backoff_m: float = 0.05
     backoff_speed_m_s: float = 0.05
@@ -104,6 +105,8 @@ class IkConfig(FromValues):
             raise ValueError(f"rate_hz must be > 0, got {self.rate_hz}")
         if self.max_grasp_attempts < 1:
             raise ValueError(f"max_grasp_attempts must be ≥ 1, got {self.max_grasp_attempts}")
+        if not (math.isfinite(self.grasp_target_smoothing_s) and self.grasp_target_smoothing_s >= 0.0):
+            raise ValueError(f"grasp_target_smoothing_s must be ≥ 0 s, got {self.grasp_target_smoothing_s}")
 
 
 
@@ -178,6 +181,7 @@ class IkSupervisor:
         self._twist_rx_s: float | None = None
         self._twist_seen = False
         self._target: tuple[np.ndarray, np.ndarray] | None = None
+        self._gate_target: tuple[np.ndarray, np.ndarray] | None = None  # what the close gate judges (_smoothed)
         self._target_rx_s: float | None = None
         self._target_speed = (0.0, 0.0)
         self._target_twist_rx_s: float | None = None
@@ -264,11 +268,30 @@ class IkSupervisor:
         if reason is None:
             check = check_pose(p, q_wxyz)
             if check.ok:
+                self._gate_target = self._smoothed(now_s, check.p, check.q)
                 self._target, self._target_rx_s = (check.p, check.q), now_s
                 return None
             reason = check.reason.value
         self.rejected["target"] += 1
         return reason
+
+    def _smoothed(self, now_s: float, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The grasp pose the close gate judges: the targets low-passed with time constant
+        ``grasp_target_smoothing_s`` (first order in p, normalised in q; restarted after a stale gap).
+
+        The gate asks for the TCP within 5 mm / 0.05 rad for the whole dwell; judged against each raw Vicon
+        sample, 2 mm of noise per axis alone leaves 5 mm in ~20 % of the samples and the dwell never
+        completes (grasp_sim's noisy scenario). The DS still follows the raw target."""
+        tau = self.config.grasp_target_smoothing_s
+        prev = self._gate_target
+        if (tau <= 0.0 or prev is None or self._target_rx_s is None
+                or not is_fresh(self._target_rx_s, now_s, self.config.target_timeout_s)):
+            return p, q
+        alpha = 1.0 - math.exp(-max(now_s - self._target_rx_s, 0.0) / tau)
+        p_prev, q_prev = prev
+        q_near = q if float(q @ q_prev) >= 0.0 else -q
+        q_s = q_prev + alpha * (q_near - q_prev)
+        return p_prev + alpha * (p - p_prev), q_s / math.sqrt(float(q_s @ q_s))
 
     def on_target_twist(self, now_s: float, v: np.ndarray, w: np.ndarray) -> str | None:
         """The grasp frame's own twist: the gripper closes only on a target at rest."""
@@ -378,7 +401,7 @@ class IkSupervisor:
                 self.monitor.outside()
                 return State.TARGET_OUT_OF_WORKSPACE, f"grasp pose {outside}", self._ramp_down()
             at_rest = self._target_at_rest(now_s) and not self.gripper.busy  # e.g. still activating
-            if at_rest and self.monitor.update_pose(now_s, *self.ee_pose, *self._target):
+            if at_rest and self.monitor.update_pose(now_s, *self.ee_pose, *self._gate_target):
                 self._request_close()
                 return State.GRASPING, "closing the gripper", self._ramp_down()
         else:

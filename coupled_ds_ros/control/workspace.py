@@ -42,10 +42,11 @@ class Workspace:
     base_radius_m: float = 0.1
     #: the links (elbow, forearm, wrists) stay this far above the table plane ``table_z_m``, their downward
     #: motion slowing to zero over ``link_margin_m`` above it (:mod:`coupled_ds_ros.control.link_clearance`);
-    #: off unless ``link_clearance_enabled`` (and ``enabled``), as ik_node's parameter of that name. m.
-    link_clearance_enabled: bool = False
-    link_clearance_m: float = 0.02
-    link_margin_m: float = 0.03
+    #: on with ``link_clearance_enabled`` (and ``enabled``), as ik_node's parameters of those names (the same
+    #: defaults). m.
+    link_clearance_enabled: bool = True
+    link_clearance_m: float = 0.01
+    link_margin_m: float = 0.01
 
     def __post_init__(self) -> None:
         if not (self.x_min_m < self.x_max_m and self.y_min_m < self.y_max_m and self.table_z_m < self.z_max_m):

@@ -77,6 +77,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     P("grasp_max_target_angular_speed_rad_s", 0.3, "... and turns slower than this (the twist estimate of a still "
       "bottle under Vicon noise reaches ~0.1 rad/s: a tighter gate never lets the close happen)", "rad/s", 0.0, 50.0),
     P("grasp_dwell_s", 0.3, "... continuously for this long", "s", 0.0, 10.0),
+    P("grasp_target_smoothing_s", 0.1, "the close gate judges the TCP against the grasp pose low-passed with this "
+      "time constant (the DS follows the raw one): Vicon noise alone must not restart the dwell; 0: raw", "s",
+      0.0, 2.0),
     P("max_grasp_attempts", 3, "closes on nothing (a missed grasp: open, back off, approach again) before FAULT",
       "", 1, 20),
     P("missed_grasp_backoff_m", 0.05, "after a missed grasp, back off this far along the approach axis", "m",
@@ -101,8 +104,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     P("link_clearance_enabled", True, "keep the elbow, forearm and wrist housings above the table top "
       "(workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (a folded "
       "arm hit the table with full torque in the physics trials otherwise)"),
-    P("link_clearance_m", 0.01, "lowest allowed height of a link housing's surface above the table top", "m",
-      0.0, 0.5),
+    P("link_clearance_m", 0.01, "lowest allowed height of a link housing's surface above the table top (with "
+      "link_clearance_margin_m 1 cm each: a grasp 9 cm above the table puts wrist 2's housing 3 cm above it, and a "
+      "clearance zone reaching higher held the approach short of the grasp)", "m", 0.0, 0.5),
     P("link_clearance_margin_m", 0.01, "a link's downward motion slows to zero over this distance above "
       "link_clearance_m", "m", 0.001, 0.5),
     *GRIPPER_PARAM_SPECS,
