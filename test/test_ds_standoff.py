@@ -76,3 +76,42 @@ def test_standoff_engages_within_a_tenth_of_a_second_when_the_bottle_is_picked_u
     trace = feed.run(lambda t: P_O + np.array([0.0, 0.0, 0.15 * t]), 0.5, 0.001, seed=1)  # lifted at 0.15 m/s
     engaged = [t for t, s in trace if s == ctrl.config.standoff_m]
     assert engaged and engaged[0] <= 0.1
+
+
+def test_standoff_is_released_under_two_millimetres_of_noise_at_200_hz(default_ds) -> None:
+    """grasp_sim's noisy scenario (2 mm per axis, 200 Hz): the window's end samples alone read a still bottle
+    as moving faster than 0.03 m/s in about 2 % of the frames; the quarter means do not, so it lets go."""
+    ctrl = DsController(default_ds, DsConfig())
+    tracker, rng = TargetTracker(TrackerConfig()), np.random.default_rng(11)
+    t0, dt_ds, end_sample_fast, frames = 100.0, 0.001, 0, 0
+    trace = []
+    ends: list[np.ndarray] = []
+    for k in range(4000):  # 4 s: carried for 1 s at 0.1 m/s, then still
+        tau = k * dt_ds
+        t = t0 + tau
+        if k % 5 == 0:
+            truth = P_O + np.array([0.0, 0.1 * min(tau, 1.0), 0.0])
+            r = tracker.update(t, t, truth + 0.002 * rng.standard_normal(3), quat.IDENTITY, "map")
+            assert r.accepted
+            ctrl.on_target(t, "base_link", r.p_grasp_base, r.q_grasp_base)
+            ctrl.on_target_twist(t, "base_link", r.v_grasp_base, r.omega_grasp_base)
+            ends.append(r.p_grasp_base)
+            if tau > 1.5:  # still: what the end samples of a 0.3 s window would say
+                frames += 1
+                end_sample_fast += float(np.linalg.norm(ends[-1] - ends[-61])) / 0.3 > 0.03
+        ctrl.on_ee_pose(t, "base_link", P_E, Q_E)
+        ctrl.step(t)
+        trace.append((tau, ctrl.standoff_now_m))
+    assert end_sample_fast / frames > 0.005  # the old estimate would have held the stand-off
+    released = [tau for tau, s in trace if tau > 1.0 and s == 0.0]
+    assert released and released[0] < 1.0 + 0.3 + 0.3 + 1.0 + 0.2
+    assert all(s == 0.0 for tau, s in trace if tau >= released[0])
+
+
+def test_the_window_speed_of_a_steady_motion_is_its_speed(default_ds) -> None:
+    ctrl = DsController(default_ds, DsConfig())
+    for k in range(200):  # 200 Hz, 0.04 m/s along x for 1 s
+        t = 100.0 + k * 0.005
+        ctrl.on_target(t, "base_link", P_O + np.array([0.04 * (t - 100.0), 0.0, 0.0]), quat.IDENTITY)
+    speed, span = ctrl.target_window_speed_m_s()
+    assert abs(speed - 0.04) < 1e-9 and span >= ctrl.config.standoff_hold_s - 0.005

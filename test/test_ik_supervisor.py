@@ -242,6 +242,27 @@ def test_the_gripper_closes_exactly_once_after_the_dwell(kin):
     assert arm.history[-1][2] is State.GRASPED and not np.any(arm.commands[-1])
 
 
+@pytest.mark.parametrize("smoothing_s", [0.1, 0.0])
+def test_vicon_noise_on_a_still_target_does_not_restart_the_dwell_of_the_smoothed_gate(kin, smoothing_s):
+    """2 mm per axis and 0.01 rad of noise (grasp_sim's noisy scenario) on a target the TCP sits at: judged
+    against the raw samples 5 mm is left in ~20 % of them and the 0.3 s dwell never completes."""
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=0.3, grasp_target_smoothing_s=smoothing_s)
+    p, q = arm.tcp()
+    arm.twist = np.zeros(6)
+    rng = np.random.default_rng(2)
+    closed_at = None
+    for k in range(1500):  # 3 s, a new noisy sample every 5 ms (200 Hz)
+        if k % 5 == 0 or arm.target is None:
+            noise_q = quat.exp(0.5 * 0.01 * rng.standard_normal(3))
+            arm.target = (p + 0.002 * rng.standard_normal(3), quat.mul(noise_q, q))
+        if arm.cycle()[2] is State.GRASPED and closed_at is None:
+            closed_at = arm.t - T0
+    if smoothing_s > 0.0:
+        assert closed_at is not None and closed_at < 1.0
+    else:
+        assert closed_at is None
+
+
 def test_a_target_in_motion_never_triggers_the_close(kin):
     arm = Arm(kin, resume_after_s=0.0)
     converge_target(arm)
