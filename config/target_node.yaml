@@ -26,8 +26,8 @@
     object_symmetry_axis: [0.0, 0.0, 1.0]
     # for a symmetric object: how far the approach azimuth may lag the wanted direction before it follows (a backlash, so Vicon noise and small motions do not turn the grasp; it never jumps); default 5 deg [rad]
     object_symmetry_hysteresis_rad: 0.08726646259971647
-    # for a symmetric object: signed distance of the approach line from the base z-axis (> 0: left of it looking along the approach; 0: radial). Default the UR5e's: its shoulder, elbow and wrist 1 lie in a vertical plane 0.1333 m right of the base axis, and an approach in that plane keeps wrist 2 at pi/2, farthest from its singularity (radial, wrist 2 reaches it for a bottle 0.40 m from the base) [m]
-    object_symmetry_approach_offset_m: -0.1333
+    # for a symmetric object: signed distance of the approach line from the base z-axis (> 0: left of it looking along the approach; 0: radial). Default for the UR5e, whose shoulder, elbow and wrist 1 lie in a vertical plane 0.1333 m right of the base axis: 7 cm right keeps wrist 2 at 1.0-1.4 rad for bottles 0.4-0.7 m out (radial, wrist 2 reaches its singularity for a bottle 0.40 m from the base; control/grasp_symmetry) [m]
+    object_symmetry_approach_offset_m: -0.07
     # no good pose for this long: status STALE_INPUT, one zero twist [s]
     timeout_s: 0.2
     # through a Vicon dropout, predict the target with its last twist (published at status_rate_hz) for up to this long after the last good pose, then hold it: STALE_INPUT after timeout_s + extrapolate_s; only for a plausible twist (extrapolate_min/max_speed_m_s, extrapolate_max_angular_speed_rad_s), else STALE_INPUT after timeout_s; 0 turns it off [s]

@@ -20,6 +20,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
+from coupled_ds_ros.control.grasp_symmetry import SymmetricGrasp, symmetry_axis
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.frames import RigidTransform, compose_grasp_pose
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES, ArmKinematics, DlsIkController
@@ -119,9 +120,11 @@ def test_a_vicon_pose_and_joint_states_give_the_command_of_the_control_objects(m
     values = h.node.params.values
     base = values["base_frame"]
 
-    # target: the calibration chain of the target monitor
+    # target: the calibration chain of the target monitor, the grasp chosen about the bottle's axis
     cfg = tgp.tracker_config_from(_section(values, "target"))
-    p_G, q_G = compose_grasp_pose(cfg.T_bW, p_WO, q_WO, cfg.T_OG)
+    p_bO, q_bO = compose_grasp_pose(cfg.T_bW, p_WO, q_WO, RigidTransform.identity())
+    p_G, q_G = SymmetricGrasp(cfg.T_OG, symmetry_axis(cfg.symmetry_axis_obj), cfg.symmetry_hysteresis_rad,
+                              cfg.symmetry_approach_offset_m).choose(p_bO, q_bO)
     assert h.spin_until(lambda: h.targets)
     got_p, got_q = pose_to_arrays(h.targets[-1].pose)
     np.testing.assert_allclose(got_p, p_G, atol=1e-12)

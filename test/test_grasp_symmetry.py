@@ -183,7 +183,7 @@ def test_a_bad_symmetry_axis_is_refused_with_its_value(bad):
         TargetTracker(TrackerConfig(symmetry_axis_obj=tuple(bad)))
 
 
-def test_the_default_approach_line_passes_the_ur5e_shoulder_offset_from_the_base_axis():
+def test_the_default_approach_line_passes_its_offset_from_the_base_axis():
     for p in (np.array([0.4, 0.0, 0.1]), np.array([0.3, 0.5, 0.12]), np.array([-0.2, -0.6, 0.1])):
         tracker = _tracker()
         r = _feed(tracker, [(p, _yaw(2.0))])[0]
@@ -191,7 +191,7 @@ def test_the_default_approach_line_passes_the_ur5e_shoulder_offset_from_the_base
         assert _line_offset_m(p, approach) == pytest.approx(UR5E_APPROACH_OFFSET_M, abs=1e-9)
         assert float(approach[:2] @ p[:2]) > 0.0  # from the robot's side: moving away from the base
         assert abs(approach[2]) < 1e-9
-    inside = _feed(_tracker(), [(np.array([0.1, 0.0, 0.1]), _yaw(0.0))])[0]  # closer than the offset: tangent
+    inside = _feed(_tracker(), [(np.array([0.05, 0.0, 0.1]), _yaw(0.0))])[0]  # closer than the offset: tangent
     assert _azimuth(_approach(inside.q_grasp_base)) == pytest.approx(-math.pi / 2, abs=1e-9)
 
 

@@ -14,11 +14,13 @@ the arm orbit a bottle spun in the hand, and approach from whatever azimuth the 
   approach): the radial direction ``r = (x, y, 0)/‖·‖`` of the object's position in b turned about base z by
   ``asin(offset_m / ρ)`` (ρ the object's distance from the axis; ±90° inside ``|offset_m|``), projected on
   the plane perpendicular to ``a_b``: ``u = r' − (r'·a_b) a_b``, normalised. ``offset_m = 0``: purely radial.
-  The default, :data:`UR5E_APPROACH_OFFSET_M`, is the UR5e's: its shoulder, elbow and wrist 1 lie in a
-  vertical plane 0.1333 m (``d4``) to the right of the base axis, and a horizontal approach in that plane
-  is reached with wrist 2 at π/2, the farthest from its singularity (measured with the package's IK from
-  the simulators' home: bottle 0.4–0.7 m out, 10 cm high, wrist 2 at 1.57 rad; the purely radial approach
-  needs 0.84 rad at 0.45 m and reaches wrist 2's singularity, 0 rad, 17 mm short, at 0.40 m).
+  The default, :data:`UR5E_APPROACH_OFFSET_M` (−0.07 m), is for the UR5e, whose shoulder, elbow and wrist 1
+  lie in a vertical plane 0.1333 m (``d4``) to the right of the base axis. Measured with the package's IK
+  from the simulators' home, a horizontal grasp 10 cm high: purely radial needs wrist 2 at 0.84 rad for a
+  bottle 0.45 m out and reaches its singularity (0 rad, 17 mm short of the pose) at 0.40 m; along the arm's
+  plane (−0.1333 m) wrist 2 is at π/2 for 0.4–0.7 m, but in physics trial 13 the turn of the gripper from
+  the home then folded the arm (as it did radially in trial 32); 7 cm to the right keeps wrist 2 at 1.04 rad
+  at 0.40 m and 1.43 rad at 0.70 m, and trials 13, 22 and 28 grasped.
 - **Hysteresis (a backlash).** The chosen direction ``u*`` (base frame, ⊥ ``a_b``) is kept while it is within
   ``hysteresis_rad`` of the wanted ``u``; beyond that it is turned toward ``u`` just enough to be
   ``hysteresis_rad`` from it. So Vicon noise and small motions change nothing, a bottle carried around the
@@ -52,9 +54,10 @@ AXIAL_COS = math.cos(math.radians(20.0))
 #: Default hysteresis of the approach azimuth (rad, 5°): well above the azimuth noise of a bottle 0.3 m from the
 #: base under 1 mm Vicon noise (0.003 rad), small against the reach of a wrist turning about it.
 DEFAULT_HYSTERESIS_RAD = math.radians(5.0)
-#: Signed offset (m) of the approach line from the base z-axis for the UR5e (−d4: the arm's plane is right of
-#: the base axis in the shoulder branch of the simulators' home); see the module docstring.
-UR5E_APPROACH_OFFSET_M = -0.1333
+#: Signed offset (m) of the approach line from the base z-axis for the UR5e: 7 cm right of it, between the radial
+#: line and the arm's plane (0.1333 m right of the axis in the shoulder branch of the simulators' home); see the
+#: module docstring.
+UR5E_APPROACH_OFFSET_M = -0.07
 _MIN_RADIUS_M = 1e-3  # the object closer than this to the base z-axis: no radial direction
 _MIN_PERP = 1e-3  # a direction with a smaller component perpendicular to the axis has none
 

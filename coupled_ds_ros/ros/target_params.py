@@ -87,9 +87,10 @@ PARAMS = (
     ParamSpec(
         "object_symmetry_approach_offset_m", UR5E_APPROACH_OFFSET_M,
         "for a symmetric object: signed distance of the approach line from the base z-axis (> 0: left of it "
-        "looking along the approach; 0: radial). Default the UR5e's: its shoulder, elbow and wrist 1 lie in a "
-        "vertical plane 0.1333 m right of the base axis, and an approach in that plane keeps wrist 2 at pi/2, "
-        "farthest from its singularity (radial, wrist 2 reaches it for a bottle 0.40 m from the base)",
+        "looking along the approach; 0: radial). Default for the UR5e, whose shoulder, elbow and wrist 1 lie in a "
+        "vertical plane 0.1333 m right of the base axis: 7 cm right keeps wrist 2 at 1.0-1.4 rad for bottles "
+        "0.4-0.7 m out (radial, wrist 2 reaches its singularity for a bottle 0.40 m from the base; "
+        "control/grasp_symmetry)",
         unit="m", low=-1.0, high=1.0,
     ),
     ParamSpec(
