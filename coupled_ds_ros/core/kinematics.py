@@ -44,8 +44,6 @@ UR5E_HOME_RAD: tuple[float, ...] = (-0.3397, -1.369, 1.3161, 1.6237, 1.5708, -3.
 #: The joint whose singular positions kπ (wrist 1 and wrist 3 axes aligned) the IK keeps away from
 #: (:attr:`DlsConfig.wrist_singularity_margin_rad`).
 WRIST_2_JOINT = "wrist_2_joint"
-#: Weight of the rotation rows (per rad against 1 per m) in the re-solve with a joint held at a bound.
-BOUND_ROTATION_WEIGHT = 1.0
 
 #: Robotiq 2F-85 on a UR flange: grasp point between the finger pads, in tool0 (m).
 ROBOTIQ_2F85_TCP_OFFSET_M: tuple[float, float, float] = (0.0, 0.0, 0.15)
@@ -460,7 +458,6 @@ class DlsIkController:
             WRIST_2_JOINT in names and self.config.wrist_singularity_margin_rad > 0.0) else None
         self._inv_speed_limit = 1.0 / self._speed_limit_rad_s
         self._zeros = np.zeros(n)
-        self._bound_task_weights = np.array([1.0, 1.0, 1.0, *(3 * [BOUND_ROTATION_WEIGHT])])
         self.qdot_prev_rad_s = np.zeros(n)
         self.info = IkStepInfo()
         self.compiled = dls_kernel.HAVE_KERNEL  # the fast path in one compiled call (False: numpy only)
@@ -539,9 +536,8 @@ class DlsIkController:
             limited = int(np.count_nonzero(g < 1.0))
         if limited:
             sqrt_g = np.sqrt(g)
-            w = self._bound_task_weights  # the position first while a joint is held at a bound
-            qdot = sqrt_g * dls_solve(w[:, None] * J * sqrt_g, w * twist_base, cfg.damping_max,
-                                      cfg.singular_threshold, lam * lam)[0]
+            qdot = sqrt_g * dls_solve(J * sqrt_g, twist_base, cfg.damping_max, cfg.singular_threshold,
+                                      lam * lam)[0]
             qdot *= toward_bound_gains(q_rad, qdot, self._lower, self._upper, cfg.limit_margin_rad)
 
         peak = float((np.abs(qdot) * self._inv_speed_limit).max())
