@@ -1,16 +1,16 @@
-"""A straightforward plain-numpy reference implementation of SPEC §2: the speed baseline.
+"""A straightforward plain-numpy reference implementation of docs/design.md §2: the speed baseline.
 
-Written from the SPEC, independently of the package's code paths: its own quaternion helpers, its
+Written from docs/design.md §2, independently of the package's code paths: its own quaternion helpers, its
 own forward pass with Jacobians, inverse and twist, one pose at a time with small numpy arrays (no
 numba, no batching over points). It is what a careful first implementation looks like, so the
 benchmark can say how much the package's compiled tick and batched numpy path buy.
 
-- :class:`ReferenceDS` evaluates the twist of SPEC §2.6 for a DS whose step tables come either from
+- :class:`ReferenceDS` evaluates the twist of docs/design.md §2.6 for a DS whose step tables come either from
   the package (:meth:`ReferenceDS.from_package`, for the agreement check to ~1e-9) or from
-  :func:`fit_reference` (the greedy fit of SPEC §2.3; there the N points are rows of numpy arrays,
+  :func:`fit_reference` (the greedy fit of docs/design.md §2.3; there the N points are rows of numpy arrays,
   as numpy fitting code naturally is; the fit-time baseline).
 
-Conventions as in SPEC §1: scalar-first quaternions, half-angle log/exp with the canonical log,
+Conventions as in docs/design.md §1: scalar-first quaternions, half-angle log/exp with the canonical log,
 world-frame angular velocity, ``J_ω`` defined by ``2 ġ ⊗ ḡ = J_ω ẋ``.
 """
 
@@ -97,7 +97,7 @@ def qdist(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Steps:
-    """K steps of a pose diffeomorphism (SPEC §2.3): kind (K,), centre (K, 3), vector (K, 3), width (K,)."""
+    """K steps of a pose diffeomorphism (docs/design.md §2.3): kind (K,), centre (K, 3), vector (K, 3), width (K,)."""
 
     kind: np.ndarray
     center: np.ndarray
@@ -171,7 +171,7 @@ def forward_points(steps: Steps, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarr
 
 @dataclass(frozen=True)
 class ReferenceDS:
-    """The coupled DS of SPEC §2.4–2.6, evaluated one pose at a time."""
+    """The coupled DS of docs/design.md §2.4–2.6, evaluated one pose at a time."""
 
     phi1: Steps
     phi2: Steps
@@ -190,7 +190,7 @@ class ReferenceDS:
 
         return cls(
             steps(ds.phi1), steps(ds.phi2), ds.P.copy(), float(ds.v_lat), float(ds.r0_m),
-            float(ds.settings.beta), float(ds.settings.max_feedback_angular_speed_rad_s),
+            float(ds.settings.orientation_gain_per_s), float(ds.settings.max_feedback_angular_speed_rad_s),
         )  # fmt: skip
 
     def twist(self, x_b: np.ndarray, q_b: np.ndarray) -> np.ndarray:
@@ -242,7 +242,7 @@ def fit_reference(
     beta: float = -4.0,
     max_feedback_rad_s: float = 1.5,
 ) -> ReferenceFit:
-    """Fit the DS to one demonstration following SPEC §2.1–2.5 (plain numpy and scipy)."""
+    """Fit the DS to one demonstration following docs/design.md §2.1–2.5 (plain numpy and scipy)."""
     s = fit or FitSettings()
     start = time.perf_counter()
     t, x, q = _grasp_frame(demo, n_samples)
@@ -268,7 +268,7 @@ def fit_reference(
 
 
 def _grasp_frame(demo: Demonstration, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """SPEC §2.1: resample uniformly in time (linear / slerp), sign-continuous, relative to the last pose."""
+    """docs/design.md §2.1: resample uniformly in time (linear / slerp), sign-continuous, relative to the last pose."""
     t = np.linspace(demo.t[0], demo.t[-1], n)
     x = np.column_stack([np.interp(t, demo.t, demo.x[:, k]) for k in range(3)])
     idx = np.clip(np.searchsorted(demo.t, t, side="right") - 1, 0, len(demo.t) - 2)
@@ -295,7 +295,7 @@ def _grasp_frame(demo: Demonstration, n: int) -> tuple[np.ndarray, np.ndarray, n
 def _greedy_fit(
     src_x: np.ndarray, src_q: np.ndarray, tgt_x: np.ndarray, tgt_q: np.ndarray, s: FitSettings, translate: bool
 ) -> Steps:
-    """SPEC §2.3 greedy fit, in units of the data's extent L, then the anchoring steps at the origin."""
+    """docs/design.md §2.3 greedy fit, in units of the data's extent L, then the anchoring steps at the origin."""
     L = max(float(np.max(np.linalg.norm(np.vstack([src_x, tgt_x]), axis=1))), 1e-9)
     z, y_t, qc = src_x / L, tgt_x / L, src_q.copy()
     kinds, centers, vectors, widths = [], [], [], []
@@ -311,7 +311,7 @@ def _greedy_fit(
             break
         if not pos_done:
             m = int(np.argmax(pos_err))
-            c, v = z[m].copy(), s.beta * (y_t[m] - z[m])
+            c, v = z[m].copy(), s.position_step_fraction * (y_t[m] - z[m])
             rho_max = s.margin * RHO_V_BOUND / max(float(np.linalg.norm(v)), 1e-300)
             d2 = np.sum((z - c) ** 2, axis=1)
 
@@ -327,7 +327,7 @@ def _greedy_fit(
         rot_err = qdist(tgt_q, qc)
         if rot_err.max() > s.tol_orientation_rad:
             j = int(np.argmax(rot_err))
-            u = s.beta_q * qlog(qmul(tgt_q[j], qconj(qc[j])))  # canonical log before the power
+            u = s.orientation_step_fraction * qlog(qmul(tgt_q[j], qconj(qc[j])))  # canonical log before the power
             theta = 2.0 * float(np.linalg.norm(u))
             if theta > 1e-12:
                 p = z[j].copy()

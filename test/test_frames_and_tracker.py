@@ -1,4 +1,4 @@
-"""Moving-target math (SPEC §2.8) and the Vicon filtering pipeline (SPEC §4), without ROS."""
+"""Moving-target math (docs/design.md §2.8) and the Vicon filtering pipeline (docs/design.md §4), without ROS."""
 
 import math
 
@@ -159,7 +159,7 @@ def _v(x, y, z):
         (P_OK, [1.0, np.nan, 0.0, 0.0], DropReason.NON_FINITE),  # one NaN: corruption, not occlusion
         (P_OK, [-np.inf, 0.0, 0.0, 0.0], DropReason.NON_FINITE),
         ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),  # the SDK's cleared output
-        ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),  # OPT4SMART: zeros + identity (SPEC §4)
+        ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),  # OPT4SMART (docs/design.md §5.4)
         ([0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], DropReason.OCCLUDED),  # SDK header: [1,0,0,0] in x,y,z,w
         ([0.0, 0.0, 0.0], [np.nan] * 4, DropReason.OCCLUDED),  # zero q through tf2::setRotation → NaN
         ([-0.0, 0.0, -0.0], [1.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),
@@ -206,7 +206,7 @@ Q_I = quat.IDENTITY
 
 
 def _gate():
-    return OutlierGate(max_speed_mps=2.0, max_angular_speed_radps=6.0, slack_m=0.01, slack_rad=0.05,
+    return OutlierGate(max_speed_m_s=2.0, max_angular_speed_rad_s=6.0, slack_m=0.01, slack_rad=0.05,
                        reacquire_samples=5)
 
 
@@ -469,7 +469,7 @@ def test_tracker_drops_motion_capture_tracking_unknown_orientation_as_occlusion(
 
 
 def test_tracker_refuses_a_stamp_an_hour_ahead_and_keeps_the_real_stream():
-    """Issue 15 §1: one pose stamped 1 h ahead used to pass the gate from anywhere and lock the stream out."""
+    """One pose stamped 1 h ahead used to pass the gate from anywhere and lock the stream out."""
     tr = _tracker()
     for k in range(10):
         _recv(tr, 0.005 * k, P_OK)
@@ -545,12 +545,12 @@ def test_tracker_refuses_an_unusable_configuration_with_the_reason(field, value,
     assert TrackerConfig(**{field: value}).problem()
 
 
-def test_tracker_legacy_three_argument_call_keeps_the_old_stamp_only_behaviour():
-    """target_node calls update(stamp, p, q) until it passes its clock: same results as before."""
+def test_tracker_update_needs_the_receipt_time_and_the_stamp():
+    """One signature: (receipt time, stamp, p, q[, frame]); a stamp-only call no longer passes for one."""
     tr = _tracker()
-    assert tr.update(0.0, P_OK, Q_I).accepted
-    assert tr.update(0.0, P_OK, Q_I).reason is DropReason.STAMP_NOT_INCREASING
-    assert tr.update(0.005, [0.0, 0.0, 0.0], Q_I).reason is DropReason.OCCLUDED
+    with pytest.raises(TypeError):
+        tr.update(T0, P_OK, Q_I)
+    assert tr.update(T0, T0, P_OK, Q_I).accepted
 
 
 def test_tracker_twist_is_the_grasp_frame_twist_in_base():

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from coupled_ds_ros.control.ik_supervisor import IkConfig, IkSupervisor
-from coupled_ds_ros.control.state import State
+from coupled_ds_ros.control.joint_states import JointStateFault
+from coupled_ds_ros.control.state import Phase, State
 from coupled_ds_ros.control.workspace import Workspace
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES, ArmKinematics, DlsConfig, DlsIkController
@@ -124,19 +125,35 @@ def test_joint_states_merge_by_name_and_a_gripper_only_message_changes_nothing(k
     assert sup.step(T0).state is State.TRACKING
 
 
-@pytest.mark.parametrize("names, positions, reason", [
-    (["shoulder_pan_joint"] * 2 + list(UR_JOINT_NAMES[2:]), Q0.tolist(), "duplicate"),
-    (list(UR_JOINT_NAMES), Q0[:5].tolist(), "positions"),
-    (list(UR_JOINT_NAMES), [np.nan, *Q0[1:]], "non-finite"),
+@pytest.mark.parametrize("names, positions, kind, text", [
+    (["shoulder_pan_joint"] * 2 + list(UR_JOINT_NAMES[2:]), Q0.tolist(), JointStateFault.DUPLICATE_NAMES,
+     "duplicate"),
+    (list(UR_JOINT_NAMES), Q0[:5].tolist(), JointStateFault.MISSING_POSITIONS, "5 positions"),
+    (list(UR_JOINT_NAMES), [np.nan, *Q0[1:]], JointStateFault.NON_FINITE, "shoulder_pan_joint"),
 ])  # fmt: skip
-def test_bad_joint_states_are_refused_with_the_reason_and_the_arm_stops(kin, names, positions, reason):
+def test_bad_joint_states_are_refused_with_the_reason_and_the_arm_stops(kin, names, positions, kind, text):
     arm = Arm(kin, resume_after_s=0.0)
     arm.cycle(20)
     assert np.any(arm.commands[-1])
-    assert reason in arm.sup.on_joint_state(arm.t, names, positions, arm.t)
+    reason = arm.sup.on_joint_state(arm.t, names, positions, arm.t)
+    assert reason.kind is kind and text in str(reason)
     _, cmd, state, _ = arm.cycle(joints=False)
-    assert state is State.STALE_INPUT
+    assert state is State.STALE_INPUT  # not the FAULT of a second source: only that kind holds one
     assert np.linalg.norm(cmd) < np.linalg.norm(arm.commands[-2])  # the stop has begun
+
+
+def test_joint_states_from_a_second_source_are_a_fault_held_until_none_came_for_the_hold_time(kin):
+    from coupled_ds_ros.control.ik_supervisor import JOINT_STATE_CONFLICT_HOLD_S
+
+    arm = Arm(kin, resume_after_s=0.0)
+    arm.cycle(20)
+    reason = arm.sup.on_joint_state(arm.t, list(UR_JOINT_NAMES), [0.0] * 6, arm.t)  # a publisher at zeros
+    assert reason.kind is JointStateFault.SECOND_SOURCE
+    t_conflict = arm.t
+    _, _, state, why = arm.cycle()
+    assert state is State.FAULT and why.startswith("joint_states from two sources: positions jumped")
+    arm.run_until(lambda h: h[2] is not State.FAULT, max_s=2.0 * JOINT_STATE_CONFLICT_HOLD_S)
+    assert arm.t - t_conflict >= JOINT_STATE_CONFLICT_HOLD_S
 
 
 def test_a_stale_twist_starts_the_stop_in_exactly_the_first_cycle_past_the_timeout(kin):
@@ -278,7 +295,9 @@ def test_a_close_on_nothing_backs_off_retries_and_faults_after_the_last_attempt(
     arm.target = (p_grasp, q_grasp)
     arm.twist = np.zeros(6)
     arm.run_until(lambda h: "missed grasp 1/3" in h[3])
+    assert arm.sup.phase is Phase.BACKING_OFF  # the open was answered at once (a non-blocking backend)
     entry = arm.run_until(lambda h: "backed off" in h[3])
+    assert arm.sup.phase is None  # following the twist again
     approach = quat.rotate(q_grasp, np.array([0.0, 0.0, 1.0]))
     backed = p_grasp - arm.tcp()[0]
     assert float(backed @ approach) == pytest.approx(0.03, abs=0.003)  # along −z of the TCP
@@ -290,7 +309,8 @@ def test_a_close_on_nothing_backs_off_retries_and_faults_after_the_last_attempt(
         entry = arm.cycle()
         if entry[2] is State.FAULT:
             break
-    assert entry[2] is State.FAULT and "closed on nothing 3 of 3" in entry[3]
+    assert entry[2] is State.FAULT and "closed on nothing 3 of 3" in entry[3] and arm.sup.phase is Phase.FAULT
+    assert arm.sup.gave_up_grasping
     assert gripper.calls == ["close", "open", "close", "open", "close"]
     assert not np.any(arm.commands[-1])
 
@@ -299,7 +319,9 @@ def test_a_grasp_on_an_object_lifts_along_base_z_when_asked(kin):
     arm = Arm(kin, resume_after_s=0.0, post_grasp_lift_m=0.05)
     converge_target(arm)
     p0 = arm.tcp()[0]
+    arm.run_until(lambda h: h[2] is State.GRASPED and arm.sup.phase is Phase.LIFTING)
     arm.run_until(lambda h: h[2] is State.GRASPED and "lifted" in h[3])
+    assert arm.sup.phase is Phase.GRASPED
     arm.cycle(200)
     rise = arm.tcp()[0] - p0
     assert rise[2] == pytest.approx(0.05, abs=0.003) and np.linalg.norm(rise[:2]) < 0.002
@@ -310,7 +332,7 @@ def test_a_failed_gripper_command_is_a_fault_with_zeros_and_rearm_recovers(kin):
     arm = Arm(kin, gripper=Gripper(ok=False), resume_after_s=0.0)
     converge_target(arm)
     entry = arm.run_until(lambda h: h[2] is State.FAULT)
-    assert "timed out" in entry[3]
+    assert "timed out" in entry[3] and not arm.sup.gave_up_grasping  # a FAULT, but not the missed-grasp one
     ok, message = arm.sup.rearm()
     assert ok and "re-armed" in message
     assert arm.cycle()[2] in (State.TRACKING, State.CONVERGED)
@@ -480,7 +502,7 @@ def test_without_gripper_feedback_the_lift_waits_for_the_fingers_to_close(kin):
 
 # ------------------------------------------------------------------------ links off the table
 
-#: The posture seed 32 of the physics benchmark reached before its elbow housing hit the table (issue 12):
+#: The posture seed 32 of an earlier physics benchmark run reached before its elbow housing hit the table:
 #: shoulder lift past −π, elbow folded; the elbow housing ~7 cm above the table top.
 Q_FOLDED = np.array([-1.55, -3.29, 2.68, 2.31, 0.49, -3.56])
 

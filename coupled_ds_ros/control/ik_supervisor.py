@@ -28,9 +28,21 @@ Per :meth:`IkSupervisor.step`:
    (:class:`~coupled_ds_ros.core.kinematics.DlsIkController`: speed and acceleration limits, one factor each).
 
 **Stops.** Every stop ramps the joint velocity down with one factor within the acceleration limit, or
-faster if needed to end within ``max_stop_time_s`` (a category-2 style stop), except where the cause
-itself makes moving on dangerous or pointless: an internal error or a non-finite result (FAULT), and
-HOLD (the arm is not moving anyway; its controller must not find a stale speed when it resumes).
+faster if needed to end within ``max_stop_time_s`` (a category-2 style stop): stale or refused inputs, a
+second source, a grasp, the gripper failing (FAULT), the workspace, shutdown (:meth:`begin_shutdown`).
+The ramp is a function of the time since the stop began (``q̇(t) = q̇₀ · max(0, 1 − a·(t − t₀)/max|q̇₀|)``,
+``a = max(joint_accel_limit_rad_s2, max|q̇₀| / max_stop_time_s)``), so it ends within ``max_stop_time_s``
+of the clock however late the ticks come. Zeros at once only where the command itself cannot be trusted:
+an internal error or a non-finite IK result (FAULT), and HOLD (the arm is not moving anyway; its
+controller must not find a stale speed when it resumes).
+
+**Time.** Everything that depends on the rate uses the time measured since the last :meth:`step` (the
+``now_s`` the caller passes), not ``1 / rate_hz``: the acceleration limit, the position-mode integration,
+the HOLD probe, the stop ramp. A step later than ``TICK_GAP_PERIODS`` periods after the last one is a gap
+(the process was starved or stopped): the acceleration limiter then restarts from what the arm does now
+(its measured joint velocity, joint by joint never above the command stored before the gap nor of the
+other sign: a push or a noisy estimate must not become a command), and the elapsed time counted toward
+the acceleration step is capped at ``TICK_GAP_PERIODS`` periods.
 
 **Graph.** The node feeds every check of the ROS graph (:meth:`IkSupervisor.on_graph_check`): a second
 source on an input or another publisher on the command topic is FAULT with a ramped stop. A node that
@@ -54,12 +66,13 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from coupled_ds_ros.control.config import FromValues
+from coupled_ds_ros.control.convergence import ConvergenceMonitor
 from coupled_ds_ros.control.follow_monitor import FollowMonitor
-from coupled_ds_ros.control.gripper import AsyncGripper, ConvergenceMonitor, GripperBackend
+from coupled_ds_ros.control.gripper import AsyncGripper, GripperBackend
 from coupled_ds_ros.control.inputs import check_frame, check_pose, check_stamp, check_twist, is_fresh
-from coupled_ds_ros.control.joint_states import JointStateMerger
+from coupled_ds_ros.control.joint_states import JointStateFault, JointStateMerger, JointStateRejection
 from coupled_ds_ros.control.link_clearance import LinkClearance
-from coupled_ds_ros.control.state import State
+from coupled_ds_ros.control.state import Phase, State
 from coupled_ds_ros.control.workspace import Workspace
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.kinematics import ArmKinematics, DlsConfig, DlsIkController
@@ -118,23 +131,13 @@ class IkOutput(NamedTuple):
     reason: str
 
 
-class _Phase:
-    """What the supervisor is doing besides following the twist (None = following it)."""
-
-    GRASPING = "grasping"  # close in flight
-    SETTLING = "settling"  # closed without feedback (topic backend): give the fingers time before lifting
-    GRASPED = "grasped"
-    LIFTING = "lifting"
-    OPENING = "opening"  # missed grasp: open in flight
-    BACKING_OFF = "backing_off"
-    FAULT = "fault"
-
-
 _ZERO3 = np.zeros(3)
 #: after joint states from two sources (positions that jumped further than the arm can move), FAULT until
 #: none came for this long (s): a joint_state_publisher at 10 Hz or a replay interleaved with the arm's
-#: stream would otherwise stop and restart the arm at every conflicting message (issue 15)
+#: stream would otherwise stop and restart the arm at every conflicting message
 JOINT_STATE_CONFLICT_HOLD_S = 1.0
+#: a step later than this many control periods after the last one is a gap (module docstring, Time)
+TICK_GAP_PERIODS = 5.0
 
 
 class IkSupervisor:
@@ -186,7 +189,7 @@ class IkSupervisor:
         self._target_speed = (0.0, 0.0)
         self._target_twist_rx_s: float | None = None
         self._clean_since_s: float | None = None  # every input good since then (resume hysteresis)
-        self._phase: str | None = None
+        self._phase: Phase | None = None
         self._phase_reason = ""
         self._phase_start_p: np.ndarray | None = None
         self._backoff_dir: np.ndarray | None = None
@@ -206,12 +209,22 @@ class IkSupervisor:
         self.state = State.WAITING_FOR_TARGET
         self.reason = ""
         self.last_qdot_model = np.zeros(kinematics.nv)
+        self._prev_step_s: float | None = None  # the clock of the last step (s)
+        self._dt_s = 1.0 / self.config.rate_hz  # this step's elapsed time (s), clamped: see dt_s
+        self._stop: tuple[float, np.ndarray, float, float] | None = None  # ramp: (t0 s, q̇0, peak, decel)
+        self._ramped = False  # this step's command came from the stop ramp
+        self._shutting_down = False
 
     @property
-    def phase(self) -> str | None:
-        """What the supervisor does besides following the twist: ``grasping`` (close in flight), ``lifting``,
-        ``grasped``, ``opening`` / ``backing_off`` (after a missed grasp), ``fault``; None = following it."""
+    def phase(self) -> Phase | None:
+        """What the supervisor does besides following the twist (:class:`Phase`); None = following it."""
         return self._phase
+
+    @property
+    def gave_up_grasping(self) -> bool:
+        """FAULT because the last of ``max_grasp_attempts`` closes ended on nothing (a missed grasp), not for
+        another reason (a failed gripper command, an internal error); until :meth:`rearm`."""
+        return self._phase is Phase.FAULT and self.grasp_attempts >= self.config.max_grasp_attempts
 
     # ------------------------------------------------------------------------------ graph checks
 
@@ -221,8 +234,8 @@ class IkSupervisor:
         From ``now_s`` (the node's start, s) no motion is commanded (zeros only) until
         :meth:`on_graph_check` has reported a check made at least ``startup_graph_wait_s`` later: before
         discovery has settled a second ik_node already driving the arm is invisible, and a new node that
-        moved at once would interleave its commands with it (issue 15: 7.8 and 14.4 mm toward the second
-        node's pose before its first check).
+        moved at once would interleave its commands with it (measured: the TCP moved 7.8 and 14.4 mm toward the
+        second node's pose before that node's first check).
         """
         self._graph_wait_from_s = now_s
         self._graph_settled = False
@@ -236,14 +249,15 @@ class IkSupervisor:
 
     # ---------------------------------------------------------------------------------- inputs
 
-    def on_joint_state(self, now_s: float, names: list[str], positions: list[float], stamp_s: float) -> str | None:
-        """A JointState received at ``now_s`` (merged by name). The rejection reason, or None."""
+    def on_joint_state(self, now_s: float, names: list[str], positions: list[float],
+                       stamp_s: float) -> JointStateRejection | None:
+        """A JointState received at ``now_s`` (merged by name). Why it was rejected, or None."""
         reason = self.joints.update(now_s, names, positions, stamp_s)
         if reason is not None:
             self.rejected["joint_states"] += 1
             self._clean_since_s = None
-            if "second source" in reason:
-                self._js_conflict = (now_s, reason)
+            if reason.kind is JointStateFault.SECOND_SOURCE:
+                self._js_conflict = (now_s, reason.text)
         return reason
 
     def on_twist(self, now_s: float, frame_id: str, stamp_s: float, v: np.ndarray, w: np.ndarray) -> str | None:
@@ -331,18 +345,52 @@ class IkSupervisor:
 
     @property
     def dt_s(self) -> float:
-        return 1.0 / self.config.rate_hz
+        """The time since the previous step (s; one period at the first), clamped to
+        [0, ``TICK_GAP_PERIODS`` periods]: what the acceleration limit and the integration use."""
+        return self._dt_s
+
+    def _clock_step(self, now_s: float) -> None:
+        """Measure this step's elapsed time; after a gap, restart the limiter from the arm's velocity."""
+        period = 1.0 / self.config.rate_hz
+        gap = TICK_GAP_PERIODS * period
+        elapsed = period if self._prev_step_s is None else now_s - self._prev_step_s
+        self._dt_s = min(max(elapsed, 0.0), gap)
+        self._prev_step_s = now_s
+        measured = self.joints.velocity_rad_s
+        if (elapsed > gap and self.joints.complete and self.joints.fresh(now_s, self.config.command_timeout_s)
+                and math.isfinite(float(measured @ measured))):  # else the stored command is all there is
+            # Joint by joint the smaller of the two, and nothing where they disagree in sign: a gap must
+            # not turn a push or a noisy estimate into a command (nor a stop into motion).
+            stored = self.controller.qdot_prev_rad_s
+            agree = np.sign(measured) == np.sign(stored)
+            self.controller.qdot_prev_rad_s = np.where(agree, np.sign(stored) * np.minimum(np.abs(stored),
+                                                                                          np.abs(measured)), 0.0)
+            self._stop = None  # a stop in progress goes on from what the arm does now
+
+    def begin_shutdown(self) -> None:
+        """From now on every :meth:`step` ramps the arm to rest (then holds it): the node's shutdown."""
+        self._shutting_down = True
+
+    @property
+    def at_rest(self) -> bool:
+        """The last command was zero velocity (the stop ramp, if any, has ended)."""
+        return not self.last_qdot_model.any()
 
     def step(self, now_s: float) -> IkOutput:
         """This cycle's command for the inputs held at ``now_s`` (s, the caller's clock)."""
+        self._clock_step(now_s)
+        self._ramped = False
         try:
             state, reason, qdot = self._decide(now_s)
-        except Exception as exc:  # never leave the last (moving) command standing
-            self._phase, self._phase_reason = _Phase.FAULT, f"internal error: {type(exc).__name__}: {exc}"
+        except Exception as exc:  # the state cannot be trusted: zeros at once
+            self._phase, self._phase_reason = Phase.FAULT, f"internal error: {type(exc).__name__}: {exc}"
             state, reason, qdot = State.FAULT, self._phase_reason, None
+        if not self._ramped:
+            self._stop = None
         if qdot is None or not math.isfinite(float(qdot @ qdot)):
             qdot = np.zeros(self.kinematics.nv)
             self.controller.reset()
+            self._stop = None
         self.last_qdot_model = qdot
         self.state, self.reason = state, reason
         return IkOutput(self._command(qdot), state, reason)
@@ -364,9 +412,11 @@ class IkSupervisor:
         self._now_s = now_s
         self.gripper.tick(now_s)
         self._poll_gripper()
-        if self._phase == _Phase.FAULT:
-            return State.FAULT, self._phase_reason, None
-        if self._phase == _Phase.GRASPED:  # holding the bottle still: stale inputs change nothing
+        if self._shutting_down:  # the state and its reason stay what they were: the last thing that happened
+            return self.state, self.reason, self._ramp_down()
+        if self._phase is Phase.FAULT:  # a gripper fault or the last missed grasp: the command is sound
+            return State.FAULT, self._phase_reason, self._ramp_down()
+        if self._phase is Phase.GRASPED:  # holding the bottle still: stale inputs change nothing
             return State.GRASPED, self._phase_reason, self._ramp_down()
         if self.source_fault:
             self._clean_since_s = None
@@ -409,8 +459,9 @@ class IkSupervisor:
 
         if not is_fresh(self._twist_rx_s, now_s, c.command_timeout_s):
             self._clean_since_s = None
-            if self._target_rx_s is None and not self._twist_seen:
-                return State.WAITING_FOR_TARGET, "no twist or target received yet", self._ramp_down()
+            if not self._twist_seen:  # not stale: nothing came yet (the DS starts after the target)
+                what = "no twist or target received yet" if self._target_rx_s is None else "no twist received yet"
+                return State.WAITING_FOR_TARGET, what, self._ramp_down()
             return State.STALE_INPUT, f"twist older than {c.command_timeout_s} s", self._ramp_down()
         if self._clean_since_s is None:
             self._clean_since_s = now_s
@@ -452,13 +503,17 @@ class IkSupervisor:
         return qdot
 
     def _ramp_down(self) -> np.ndarray:
-        """One cycle of a controlled stop: the last command scaled toward zero by one factor."""
-        prev = self.controller.qdot_prev_rad_s
-        peak = float(np.abs(prev).max())
-        if peak == 0.0:
-            return prev.copy()
-        decel = max(self.controller.config.joint_accel_limit_rad_s2, peak / self.config.max_stop_time_s)
-        qdot = prev * max(0.0, 1.0 - decel * self.dt_s / peak)
+        """This step's command of a controlled stop (module docstring, Stops): the command at the stop's start
+        scaled toward zero by one factor, as a function of the time since then."""
+        now = self._now_s
+        if self._stop is None:
+            v0 = self.controller.qdot_prev_rad_s.copy()
+            peak = float(np.abs(v0).max())
+            decel = max(self.controller.config.joint_accel_limit_rad_s2, peak / self.config.max_stop_time_s)
+            self._stop = (now - self._dt_s, v0, peak, decel)  # v0 was commanded (or measured) dt ago
+        t0, v0, peak, decel = self._stop
+        self._ramped = True
+        qdot = v0 * max(0.0, 1.0 - decel * (now - t0) / peak) if peak > 0.0 else v0.copy()
         self.controller.qdot_prev_rad_s = qdot
         return qdot.copy()
 
@@ -505,38 +560,38 @@ class IkSupervisor:
     def _phase_cycle(self, now_s: float, q: np.ndarray) -> tuple[State, str, np.ndarray | None]:
         c = self.config
         phase = self._phase
-        if phase == _Phase.GRASPING:
+        if phase is Phase.GRASPING:
             return State.GRASPING, "closing the gripper", self._ramp_down()
-        if phase == _Phase.SETTLING:
+        if phase is Phase.SETTLING:
             if now_s < self._settle_until_s:
                 reason = "waiting for the fingers to close (no feedback from the gripper)"
                 return State.GRASPING, reason, self._ramp_down()
-            self._phase = phase = _Phase.LIFTING
-        if phase == _Phase.OPENING:
+            self._phase = phase = Phase.LIFTING
+        if phase is Phase.OPENING:
             return State.TRACKING, self._phase_reason, self._ramp_down()
-        if phase in (_Phase.LIFTING, _Phase.BACKING_OFF):
+        if phase in (Phase.LIFTING, Phase.BACKING_OFF):
             p_now = self.ee_pose[0]
             if self._phase_start_p is None:
                 self._phase_start_p = p_now.copy()
-            if phase == _Phase.LIFTING:
+            if phase is Phase.LIFTING:
                 goal_m, direction, speed = c.post_grasp_lift_m, np.array([0.0, 0.0, 1.0]), c.lift_speed_m_s
             else:
                 direction = -quat.rotate(self.ee_pose[1], np.array([0.0, 0.0, 1.0]))  # back along the approach
                 goal_m, speed = c.missed_grasp_backoff_m, c.backoff_speed_m_s
-            if phase == _Phase.BACKING_OFF and self._backoff_dir is None:
+            if phase is Phase.BACKING_OFF and self._backoff_dir is None:
                 self._backoff_dir = direction
-            if phase == _Phase.BACKING_OFF:
+            if phase is Phase.BACKING_OFF:
                 direction = self._backoff_dir
             travelled = float(np.linalg.norm(p_now - self._phase_start_p))
             if travelled >= goal_m:
-                if phase == _Phase.LIFTING:
-                    self._phase, self._phase_reason = _Phase.GRASPED, f"grasped and lifted {travelled * 1000:.0f} mm"
+                if phase is Phase.LIFTING:
+                    self._phase, self._phase_reason = Phase.GRASPED, f"grasped and lifted {travelled * 1000:.0f} mm"
                     return State.GRASPED, self._phase_reason, self._ramp_down()
                 self._phase = None  # backed off: the DS converges again
                 self.monitor.rearm()
                 return State.TRACKING, f"backed off {travelled * 1000:.0f} mm: approaching again", self._ramp_down()
             twist = np.concatenate((direction * speed, _ZERO3))
-            state = State.GRASPED if phase == _Phase.LIFTING else State.TRACKING
+            state = State.GRASPED if phase is Phase.LIFTING else State.TRACKING
             return state, self._phase_reason, self._move(q, twist)
         return State.GRASPED, self._phase_reason, self._ramp_down()  # GRASPED: hold still
 
@@ -550,7 +605,7 @@ class IkSupervisor:
 
     def _request_close(self) -> None:
         self.gripper_close_requests += 1
-        self._phase, self._phase_reason = _Phase.GRASPING, "closing the gripper"
+        self._phase, self._phase_reason = Phase.GRASPING, "closing the gripper"
         self.gripper.request_close()
         self._poll_gripper()  # a non-blocking backend has answered already
 
@@ -560,29 +615,29 @@ class IkSupervisor:
             return
         phase = self._phase
         if not result.ok:
-            self._phase, self._phase_reason = _Phase.FAULT, f"{result.message} (call ~/rearm to retry)"
-        elif phase == _Phase.GRASPING and result.object_detected is False:
+            self._phase, self._phase_reason = Phase.FAULT, f"{result.message} (call ~/rearm to retry)"
+        elif phase is Phase.GRASPING and result.object_detected is False:
             self.grasp_attempts += 1
             self.missed_grasps += 1
             n = self.config.max_grasp_attempts
             if self.grasp_attempts >= n:
-                self._phase = _Phase.FAULT
+                self._phase = Phase.FAULT
                 self._phase_reason = f"missed grasp: the gripper closed on nothing {self.grasp_attempts} of {n} times"
                 return
-            self._phase = _Phase.OPENING
+            self._phase = Phase.OPENING
             self._phase_reason = f"missed grasp {self.grasp_attempts}/{n}: opening, then backing off"
             self.gripper.request_open()
             self._poll_gripper()
-        elif phase == _Phase.GRASPING:
+        elif phase is Phase.GRASPING:
             self.grasp_attempts = 0
             lift = self.config.post_grasp_lift_m > 0.0
             blind = result.object_detected is None  # the backend cannot tell when the fingers have closed
-            self._phase = (_Phase.SETTLING if blind else _Phase.LIFTING) if lift else _Phase.GRASPED
+            self._phase = (Phase.SETTLING if blind else Phase.LIFTING) if lift else Phase.GRASPED
             self._phase_reason = result.message + ("; lifting" if lift else "")
             self._phase_start_p = None
             self._settle_until_s = self._now_s + self.config.gripper_settle_s
-        elif phase == _Phase.OPENING:
-            self._phase = _Phase.BACKING_OFF
+        elif phase is Phase.OPENING:
+            self._phase = Phase.BACKING_OFF
             self._phase_start_p = None
             self._backoff_dir = None
 
@@ -599,7 +654,7 @@ class IkSupervisor:
         self.controller.reset()
         self.gripper.request_open()
         self._poll_gripper()
-        if self._phase == _Phase.FAULT:
+        if self._phase is Phase.FAULT:
             return False, f"re-arm failed: {self._phase_reason}"
         return True, f"re-armed from {was}: gripper opening, tracking resumes"
 

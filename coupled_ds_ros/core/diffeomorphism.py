@@ -1,4 +1,4 @@
-"""The pose diffeomorphism ``Φ(x, q) = (h(x), g(x) ⊗ q)`` of SPEC §2.3 (batched numpy path).
+"""The pose diffeomorphism ``Φ(x, q) = (h(x), g(x) ⊗ q)`` of docs/design.md §2.3 (batched numpy path).
 
 ``Φ`` is a composition of K steps, each either
 
@@ -108,7 +108,7 @@ class PoseDiffeomorphism:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``h(x)``, ``g(x)``, ``J_h = ∂h/∂x`` (N, 3, 3) and ``J_ω`` (N, 3, 3), ``2 ġ ⊗ ḡ = J_ω ẋ``.
 
-        One sweep (SPEC §2.3): ``J_h ← (I − 2ρ² k v (y − c)ᵀ) J_h`` before translating, and
+        One sweep (docs/design.md §2.3): ``J_h ← (I − 2ρ² k v (y − c)ᵀ) J_h`` before translating, and
         ``J_ω ← R(R_j) J_ω + 2 u_j (∇w_j(y)ᵀ J_h)`` with ``∇w_j = −2σ² w (y − c)``.
         """
         y = np.array(x, dtype=float, copy=True).reshape(-1, 3)
@@ -188,13 +188,15 @@ def _solve_translation_weight(a: np.ndarray, v: np.ndarray, w2: float, tol: floa
 
 @dataclass(frozen=True)
 class FitSettings:
-    """Greedy fitting settings (SPEC §2.3). Lengths are relative to the data's extent L, so one set of
+    """Greedy fitting settings (docs/design.md §2.3). Lengths are relative to the data's extent L, so one set of
     settings serves a 5 cm and a 50 cm demonstration.
 
     Attributes:
         iterations: maximum number of (translation, rotation) step pairs K.
-        beta: fraction of the worst position mismatch corrected per translation step (0, 1).
-        beta_q: fraction of the worst orientation mismatch corrected per rotation step (0, 1].
+        position_step_fraction: β of the fit, the fraction of the worst position mismatch corrected per
+            translation step (0, 1). (Not the DS's feedback gain β: ``DSSettings.orientation_gain_per_s``.)
+        orientation_step_fraction: the fraction of the worst orientation mismatch corrected per rotation
+            step (0, 1].
         margin: μ < 1, ρ_j ≤ μ √(e/2)/‖v_j‖; one translation step then shrinks J_h by at most a
             factor 1 − μ (‖J − I‖ ≤ ρ‖v‖√(2/e)); smaller μ measured in docs/method.md §1(e).
         tol_position: stop when the max position error is below this (fraction of L).
@@ -208,8 +210,8 @@ class FitSettings:
     """
 
     iterations: int = 150
-    beta: float = 0.5
-    beta_q: float = 0.9
+    position_step_fraction: float = 0.5
+    orientation_step_fraction: float = 0.9
     margin: float = 0.9
     tol_position: float = 2e-4
     tol_orientation_rad: float = 2e-3
@@ -220,8 +222,8 @@ class FitSettings:
     def __post_init__(self) -> None:
         checks = [
             (1 <= self.iterations <= 5000, "iterations must be in [1, 5000]"),
-            (0.0 < self.beta < 1.0, "beta must be in (0, 1)"),
-            (0.0 < self.beta_q <= 1.0, "beta_q must be in (0, 1]"),
+            (0.0 < self.position_step_fraction < 1.0, "position_step_fraction must be in (0, 1)"),
+            (0.0 < self.orientation_step_fraction <= 1.0, "orientation_step_fraction must be in (0, 1]"),
             (0.0 < self.margin < 1.0, "margin must be in (0, 1)"),
             (self.tol_position >= 0.0 and self.tol_orientation_rad >= 0.0, "tolerances must be >= 0"),
             (self.max_orientation_gradient > 0.0, "max_orientation_gradient must be > 0"),
@@ -259,7 +261,7 @@ def fit_pose_diffeomorphism(
     translate: bool = True,
     anchor: bool = True,
 ) -> tuple[PoseDiffeomorphism, FitReport]:
-    """Greedy fit of Φ mapping each source pose to its target pose (one-to-one, SPEC §2.3).
+    """Greedy fit of Φ mapping each source pose to its target pose (one-to-one, docs/design.md §2.3).
 
     Args:
         source_x, target_x: (N, 3) positions, m.
@@ -306,7 +308,7 @@ def fit_pose_diffeomorphism(
         if not pos_done:
             m = int(np.argmax(pos_err))
             c = z[m].copy()
-            v = s.beta * (y_t[m] - z[m])
+            v = s.position_step_fraction * (y_t[m] - z[m])
             rho_max = min(s.margin * RHO_V_BOUND / max(float(np.linalg.norm(v)), 1e-300), s.max_width)
             d2 = np.sum((z - c) ** 2, axis=1)
 
@@ -325,7 +327,7 @@ def fit_pose_diffeomorphism(
             n = int(np.argmax(rot_err))
             p = z[n].copy()
             # Canonicalise before the power, or the power rotates the long way round.
-            u = quat.log(quat.mul(tgt_q[n], quat.conj(qc[n]))) * s.beta_q
+            u = quat.log(quat.mul(tgt_q[n], quat.conj(qc[n]))) * s.orientation_step_fraction
             theta = 2.0 * float(np.linalg.norm(u))
             if theta > 1e-12:
                 sigma_max = min(s.max_orientation_gradient / (theta * _GRAD_W_PEAK), s.max_width)

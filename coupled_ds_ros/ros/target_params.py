@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from coupled_ds_ros.control.grasp_symmetry import DEFAULT_HYSTERESIS_RAD, UR5E_APPROACH_OFFSET_M
-from coupled_ds_ros.control.target_monitor import Extrapolation
+from coupled_ds_ros.control.target_monitor import Extrapolation, TargetMonitor
 from coupled_ds_ros.control.target_tracker import TrackerConfig
 from coupled_ds_ros.core.frames import RigidTransform
 from coupled_ds_ros.ros.graph_guard import SOURCE_PARAM_SPECS
@@ -128,11 +128,11 @@ PARAMS = (
         low=0.0, high=0.5,
     ),
     ParamSpec(
-        "max_linear_speed_mps", 3.0, "fastest physically possible bottle speed (outlier gate)",
+        "max_linear_speed_m_s", 3.0, "fastest physically possible bottle speed (outlier gate)",
         unit="m/s", low=0.01, high=100.0,
     ),
     ParamSpec(
-        "max_angular_speed_radps", 12.0, "fastest physically possible bottle rotation (outlier gate)",
+        "max_angular_speed_rad_s", 12.0, "fastest physically possible bottle rotation (outlier gate)",
         unit="rad/s", low=0.01, high=1000.0,
     ),
     ParamSpec(
@@ -195,8 +195,8 @@ def tracker_config_from(values: dict[str, Any]) -> TrackerConfig:
         ),
         T_OG=RigidTransform(np.array(values["grasp_offset_xyz"]), np.array(values["grasp_offset_quat_wxyz"])),
         quat_norm_tolerance=values["quat_norm_tolerance"],
-        max_linear_speed_mps=values["max_linear_speed_mps"],
-        max_angular_speed_radps=values["max_angular_speed_radps"],
+        max_linear_speed_m_s=values["max_linear_speed_m_s"],
+        max_angular_speed_rad_s=values["max_angular_speed_rad_s"],
         outlier_slack_m=values["outlier_slack_m"],
         outlier_slack_rad=values["outlier_slack_rad"],
         reacquire_samples=values["reacquire_samples"],
@@ -221,6 +221,16 @@ def extrapolation_from(values: dict[str, Any]) -> Extrapolation:
         max_speed_m_s=values["extrapolate_max_speed_m_s"],
         max_angular_speed_rad_s=values["extrapolate_max_angular_speed_rad_s"],
     )
+
+
+def monitor_from(values: dict[str, Any]) -> TargetMonitor:
+    """The :class:`TargetMonitor` of a set of parameter values (target_node, grasp_controller, the trials)."""
+    return TargetMonitor(tracker_config_from(values), values["timeout_s"], extrapolation_from(values))
+
+
+def reconfigure_monitor(monitor: TargetMonitor, values: dict[str, Any]) -> None:
+    """Apply changed parameter values to a running monitor (its history restarts, counters are kept)."""
+    monitor.reconfigure(tracker_config_from(values), values["timeout_s"], extrapolation_from(values))
 
 
 def default_values() -> dict[str, Any]:
