@@ -67,8 +67,8 @@ class LinkClearance:
         points: the collision points.
     """
 
-    def __init__(self, kinematics: ArmKinematics, table_z_m: float = 0.0, clearance_m: float = 0.01,
-                 margin_m: float = 0.01, points: tuple[LinkPoint, ...] = UR5E_LINK_POINTS) -> None:
+    def __init__(self, kinematics: ArmKinematics, table_z_m: float = 0.0, clearance_m: float = 0.005,
+                 margin_m: float = 0.005, points: tuple[LinkPoint, ...] = UR5E_LINK_POINTS) -> None:
         if not margin_m > 0.0:
             raise ValueError(f"link clearance margin_m must be > 0 m, got {margin_m}")
         self.table_z_m, self.clearance_m, self.margin_m = float(table_z_m), float(clearance_m), float(margin_m)

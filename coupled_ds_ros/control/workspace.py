@@ -45,8 +45,8 @@ class Workspace:
     #: on with ``link_clearance_enabled`` (and ``enabled``), as ik_node's parameters of those names (the same
     #: defaults). m.
     link_clearance_enabled: bool = True
-    link_clearance_m: float = 0.01
-    link_margin_m: float = 0.01
+    link_clearance_m: float = 0.005
+    link_margin_m: float = 0.005
 
     def __post_init__(self) -> None:
         empty = [f"{axis}: min {lo} m ≥ max {hi} m" for axis, lo, hi in (
