@@ -88,7 +88,7 @@
     ds.converged_position_m: 0.005
     # status CONVERGED within this angle of the grasp [rad]
     ds.converged_orientation_rad: 0.05
-    # while the target moves, converge this far behind the grasp pose along the approach axis (−z of the grasp frame), so open fingers never ride on a carried bottle; 0: off (the physics trials use 0.08: the 2F-85's fingertips reach 2 cm past the TCP, at 5 cm they were level with a Ø 65 mm bottle's widest section, docs/grasping.md) [m]
+    # while the target moves, converge this far behind the grasp pose along the approach axis (−z of the grasp frame), so open fingers never ride on a carried bottle; 0: off (the physics benchmark runs this default, docs/grasping.md) [m]
     ds.standoff_m: 0.05
     # the target moves when its average speed over the last standoff_hold_s (at least 0.1 s) exceeds this [m/s]
     ds.standoff_speed_m_s: 0.03

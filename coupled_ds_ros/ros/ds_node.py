@@ -58,8 +58,7 @@ PARAMS = (
               0.0, math.pi),
     ParamSpec("standoff_m", 0.05, "while the target moves, converge this far behind the grasp pose along the "
               "approach axis (−z of the grasp frame), so open fingers never ride on a carried bottle; 0: off (the "
-              "physics trials use 0.08: the 2F-85's fingertips reach 2 cm past the TCP, at 5 cm they were level "
-              "with a Ø 65 mm bottle's widest section, docs/grasping.md)", "m", 0.0, 0.5),
+              "physics benchmark runs this default, docs/grasping.md)", "m", 0.0, 0.5),
     ParamSpec("standoff_speed_m_s", 0.03, "the target moves when its average speed over the last standoff_hold_s "
               "(at least 0.1 s) exceeds this", "m/s", 0.001, 2.0),
     ParamSpec("standoff_hold_s", 0.3, "the target must rest this long before the stand-off shrinks", "s", 0.0, 10.0),
