@@ -218,3 +218,20 @@ def test_a_top_grasp_uses_the_finger_direction_as_its_reference():
     assert quat.distance(q_a, q_b) < 1e-6
     x_G = quat.to_matrix(q_a)[:, 0]
     assert abs(_azimuth(x_G) - math.pi / 4) < 1e-9
+
+
+def test_random_poses_keep_the_axis_in_the_grasp_frame_and_unit_quaternions_and_ignore_a_spin():
+    rng = np.random.default_rng(21)
+    a_O_in_G = quat.rotate(quat.conj(T_OG.q), Z)
+    for _ in range(200):
+        q_bO = quat.random_uniform(1, rng)[0]
+        p = np.array([*rng.uniform(-0.8, 0.8, 2), rng.uniform(0.0, 0.5)])
+        chooser = SymmetricGrasp(T_OG, Z, HYST)
+        p_G, q_G = chooser.choose(p, q_bO)
+        assert abs(float(np.linalg.norm(q_G)) - 1.0) < 1e-12
+        a_b = quat.rotate(q_bO, Z)
+        assert np.allclose(quat.rotate(quat.conj(q_G), a_b), a_O_in_G, atol=1e-9)
+        assert np.allclose(p_G, p)  # the grasp point is on the axis (T_OG's offset is zero)
+        spun = quat.mul(q_bO, axis_rotation(Z, rng.uniform(-math.pi, math.pi)))
+        _, q_G2 = chooser.choose(p, spun)
+        assert quat.distance(q_G2, q_G) < 1e-6
