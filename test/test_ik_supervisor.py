@@ -555,3 +555,15 @@ def test_the_links_stop_above_the_table_while_the_tcp_is_commanded_on(kin, enabl
     else:
         assert arm.sup.clearance is None
         assert min(lowest) < 0.0  # without it the elbow housing goes into the table
+
+
+def test_a_command_never_exceeds_the_joint_speed_limit_even_after_one_above_it(kin):
+    """The acceleration step continues from the previous command: one above the limit (a correction after the
+    DLS, a restart from measured velocities) must not carry over into what is sent."""
+    arm = Arm(kin, resume_after_s=0.0, dls=DlsConfig(joint_speed_limit_rad_s=1.5, joint_accel_limit_rad_s2=10.0))
+    arm.cycle(5)
+    arm.twist = kin.jacobian(arm.q) @ np.array([0.0, 0.0, 0.0, 1.5, 0.0, 0.0])  # wrist 1 at its limit
+    arm.sup.controller.qdot_prev_rad_s = np.array([0.0, 0.0, 0.0, 1.6, 0.0, 0.0])  # above it
+    for _ in range(20):
+        arm.cycle()
+        assert float(np.abs(arm.history[-1][1]).max()) <= 1.5 + 1e-9

@@ -497,10 +497,17 @@ class IkSupervisor:
         if limited:
             twist = np.concatenate((v, twist[3:]))
         qdot = self.controller.solve(self._J, q, twist, self.dt_s)
-        if self.clearance is not None and not self.controller.info.rejected:
+        if self.controller.info.rejected:
+            return qdot
+        if self.clearance is not None:
             qdot = self.clearance.limit(q, qdot)
-            self.controller.qdot_prev_rad_s = qdot.copy()  # the acceleration limit continues from what is sent
-        return qdot
+        # Within the joint speed limits whatever came before (the clearance's correction; the acceleration
+        # step continuing from a previous command above them): one factor, which keeps every point's downward
+        # speed within what the clearance allows. grasp_sim's carried run commanded 1.5103 rad/s of 1.5.
+        limited = self.controller.within_speed_limit(qdot)
+        if limited is not qdot or self.clearance is not None:
+            self.controller.qdot_prev_rad_s = limited.copy()  # the acceleration limit continues from what is sent
+        return limited
 
     def _ramp_down(self) -> np.ndarray:
         """This step's command of a controlled stop (module docstring, Stops): the command at the stop's start

@@ -559,6 +559,12 @@ class DlsIkController:
         self.info = IkStepInfo(sigma_min, lam, speed_scale, accel_scale, limited)
         return qdot.copy()
 
+    def within_speed_limit(self, qdot_rad_s: np.ndarray) -> np.ndarray:
+        """``qdot_rad_s`` (rad/s, model order) scaled by one factor so no joint exceeds its speed limit (step 3),
+        for a correction applied after :meth:`solve` (the links' table clearance). The array itself if within."""
+        peak = float((np.abs(qdot_rad_s) * self._inv_speed_limit).max())
+        return qdot_rad_s / peak if peak > 1.0 else qdot_rad_s
+
     def _reject(self, reason: str) -> np.ndarray:
         self.reset()
         self.info = IkStepInfo(rejected=reason)
