@@ -335,7 +335,8 @@ class GraspSim:
         p_G, q_G, p_O = self.true_grasp_pose(t)
         err_p = float(np.linalg.norm(p_E - p_G))
         err_q = float(quat.distance(q_E, q_G))
-        lowest_m, link = self._housings.lowest(self.sim.q_rad)  # UR order = the shipped URDF's model order
+        q_rad = self.sim.world.q_rad if self.physics else self.sim.q_rad  # UR order = the shipped URDF's order
+        lowest_m, link = self._housings.lowest(q_rad)
         if lowest_m < self.table_clearance["lowest_m"]:
             self.table_clearance.update(lowest_m=lowest_m, link=link, at_s=round(t, 3))
         if self._missed_at_warmup is None and t >= WARMUP_S:
