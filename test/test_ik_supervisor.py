@@ -259,6 +259,27 @@ def test_the_gripper_closes_exactly_once_after_the_dwell(kin):
     assert arm.history[-1][2] is State.GRASPED and not np.any(arm.commands[-1])
 
 
+@pytest.mark.parametrize("smoothing_s", [0.1, 0.0])
+def test_vicon_noise_on_a_still_target_does_not_restart_the_dwell_of_the_smoothed_gate(kin, smoothing_s):
+    """2 mm per axis and 0.01 rad of noise (grasp_sim's noisy scenario) on a target the TCP sits at: judged
+    against the raw samples 5 mm is left in ~20 % of them and the 0.3 s dwell never completes."""
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=0.3, grasp_target_smoothing_s=smoothing_s)
+    p, q = arm.tcp()
+    arm.twist = np.zeros(6)
+    rng = np.random.default_rng(2)
+    closed_at = None
+    for k in range(1500):  # 3 s, a new noisy sample every 5 ms (200 Hz)
+        if k % 5 == 0 or arm.target is None:
+            noise_q = quat.exp(0.5 * 0.01 * rng.standard_normal(3))
+            arm.target = (p + 0.002 * rng.standard_normal(3), quat.mul(noise_q, q))
+        if arm.cycle()[2] is State.GRASPED and closed_at is None:
+            closed_at = arm.t - T0
+    if smoothing_s > 0.0:
+        assert closed_at is not None and closed_at < 1.0
+    else:
+        assert closed_at is None
+
+
 def test_a_target_in_motion_never_triggers_the_close(kin):
     arm = Arm(kin, resume_after_s=0.0)
     converge_target(arm)
@@ -534,3 +555,15 @@ def test_the_links_stop_above_the_table_while_the_tcp_is_commanded_on(kin, enabl
     else:
         assert arm.sup.clearance is None
         assert min(lowest) < 0.0  # without it the elbow housing goes into the table
+
+
+def test_a_command_never_exceeds_the_joint_speed_limit_even_after_one_above_it(kin):
+    """The acceleration step continues from the previous command: one above the limit (a correction after the
+    DLS, a restart from measured velocities) must not carry over into what is sent."""
+    arm = Arm(kin, resume_after_s=0.0, dls=DlsConfig(joint_speed_limit_rad_s=1.5, joint_accel_limit_rad_s2=10.0))
+    arm.cycle(5)
+    arm.twist = kin.jacobian(arm.q) @ np.array([0.0, 0.0, 0.0, 1.5, 0.0, 0.0])  # wrist 1 at its limit
+    arm.sup.controller.qdot_prev_rad_s = np.array([0.0, 0.0, 0.0, 1.6, 0.0, 0.0])  # above it
+    for _ in range(20):
+        arm.cycle()
+        assert float(np.abs(arm.history[-1][1]).max()) <= 1.5 + 1e-9
