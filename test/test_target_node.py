@@ -163,9 +163,15 @@ def test_default_grasp_offset_approaches_upright_bottle_horizontally(probe_facto
     assert probe.spin_until(lambda: bool(probe.targets), 2.0)
     p, q = _pose_arrays(probe.targets[-1])
     R = quat.to_matrix(q)
+    from coupled_ds_ros.control.grasp_symmetry import UR5E_APPROACH_OFFSET_M
+
     np.testing.assert_allclose(p, P_BOTTLE, atol=1e-12)  # TCP on the bottle axis
-    np.testing.assert_allclose(R[:, 2], [1.0, 0.0, 0.0], atol=1e-12)  # approach: horizontal, away from base
-    np.testing.assert_allclose(R[:, 1], [0.0, 1.0, 0.0], atol=1e-12)  # fingers close horizontally
+    approach, closing = R[:, 2], R[:, 1]
+    assert abs(approach[2]) < 1e-12 and abs(closing[2]) < 1e-12  # approach horizontal, fingers close horizontally
+    assert approach[:2] @ P_BOTTLE[:2] > 0.0  # away from the base
+    # the approach line passes the configured offset from the base z-axis (docs/method.md §6)
+    offset_m = float(np.cross(P_BOTTLE[:2], approach[:2]))  # signed distance of the line from the axis
+    assert offset_m == pytest.approx(UR5E_APPROACH_OFFSET_M, abs=1e-9)
 
 
 def test_bad_poses_are_dropped_counted_and_last_target_kept(probe_factory):
