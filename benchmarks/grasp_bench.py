@@ -220,8 +220,9 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
         "collision shapes, UR velocity interface as an integrated-velocity servo with torque limits (the last "
         "command persists), the 2F-85 as a parallel jaw (85 mm stroke, 0.1 m/s, 60 N per pad, friction 1.0), a "
         "0.5 kg Ø 65 × 200 mm bottle (friction 0.5 on the table), a mocap hand welded to it until the put-down.",
-        "- Control: the package's own control objects wired as the composed `grasp_controller` wires them "
-        "(TargetMonitor → DsController → IkSupervisor, coupled_ds_ros/sim/mujoco/trial.py), in lock-step at "
+        "- Control: the one loop object `grasp_controller` runs (GraspLoop: TargetMonitor → DsController → "
+        "IkSupervisor, coupled_ds_ros/control/grasp_loop.py; driven by coupled_ds_ros/sim/mujoco/trial.py), in "
+        "lock-step at "
         f"500 Hz with the nodes' declared parameter defaults and {overrides}: the values `config/*.yaml` ships "
         f"(among them: the target extrapolated with its twist through Vicon dropouts for up to {ex} s, the "
         "bottle's grasp chosen about its axis (target_node `object_symmetry_axis`), DS stand-off "
