@@ -803,7 +803,10 @@ def catalogue() -> list[Case]:
                                        TWIST_REJECT_ZERO_BOUND_S, notes="1e6 m/s, 1e3 rad/s")),
         Case("twist_old_stamp", "Twist", tw("twist_old_stamp", inj.twist_old_stamp(1.0), TWIST_REJECT_ZERO_BOUND_S,
                                             notes="ds_node's twists stamped 1 s in the past for 0.5 s")),
-        Case("singular_start_wrist", "Kinematics", singular_start_case("singular_start_wrist", "wrist"), quick=True),
+        # Not in the quick set: from this start (the wrist branch below the shipped home's) the grasp pose is
+        # not reached without a housing below the table, which link clearance now forbids; the safety part
+        # (it leaves the singularity, every housing stays above the table) is test_grasp_loop's.
+        Case("singular_start_wrist", "Kinematics", singular_start_case("singular_start_wrist", "wrist")),
         Case("singular_start_elbow", "Kinematics", singular_start_case("singular_start_elbow", "elbow")),
         Case("singular_start_shoulder", "Kinematics", singular_start_case("singular_start_shoulder", "shoulder")),
         Case("unreachable_far", "Kinematics", unreachable_case(

@@ -339,7 +339,9 @@ def test_node_as_dasc_publishes_nothing_during_occlusion(ros_context):
 
 def test_fake_vicon_drives_target_node_to_the_composed_grasp_pose(ros_context):
     vicon = FakeVicon(context=ros_context)
-    target = TargetNode(context=ros_context)
+    # the calibrated grasp as composed (the bottle's symmetry turns it about the axis: test_grasp_symmetry)
+    target = TargetNode(context=ros_context,
+                        parameter_overrides=[Parameter("object_symmetry_axis", value=[0.0, 0.0, 0.0])])
     rec = _Recorder(ros_context, vicon, target)
     grasps: list[PoseStamped] = []
     rec.node.create_subscription(PoseStamped, TARGET_TOPIC, grasps.append, 10)

@@ -43,7 +43,7 @@ QUICK = [c for c in catalogue() if c.quick and c.name != "kill_ik_node"]
 def test_quick_subset_is_the_important_handful():
     names = {c.name for c in QUICK}
     assert {"vicon_nan_position", "vicon_all_zero_pose", "vicon_occlusion_silence_1s", "js_stale", "twist_stale",
-            "kill_ds_node", "singular_start_wrist"} <= names
+            "kill_ds_node"} <= names
 
 
 @pytest.mark.parametrize("case", QUICK, ids=[c.name for c in QUICK])

@@ -179,6 +179,32 @@ def test_a_bridged_dropout_hands_the_predicted_target_to_the_ds_and_the_ik(defau
     assert travelled[1] == pytest.approx(v[1] * 59 * DT, rel=0.2)  # the DS's attractor moved on with the bottle
 
 
+def test_from_the_wrist_singularity_the_loop_leaves_it_and_keeps_every_housing_above_the_table(default_ds):
+    """The fault suite's singular_start_wrist start (wrist 2 at 0, the wrist branch below the shipped home's):
+    the arm leaves the singularity, no housing goes below the link clearance, no joint beyond its speed
+    limit (the grasp itself is not reached from this branch: make faults reports it)."""
+    loop = GraspLoop(*_parts(default_ds))
+    clearance = loop.ik.clearance
+    assert clearance is not None  # link clearance is on by default
+    q = np.array([0.0, -1.55, 1.64, -1.67, 0.0, 0.0])
+    p_WO, q_WO = np.array([0.5, 0.0, 0.1]), np.array([1.0, 0.0, 0.0, 0.0])
+    sigma0 = np.linalg.svd(loop.ik.kinematics.jacobian(q), compute_uv=False)[-1]
+    lowest, peak = np.inf, 0.0
+    for i in range(round(6.0 / DT)):
+        now = T0 + i * DT
+        loop.on_joint_state(now, list(UR_JOINT_NAMES), q.tolist(), now)
+        if i % VICON_EVERY == 0:
+            loop.on_vicon(now, "map", now, p_WO, q_WO)
+        out = loop.tick(now)
+        q = q + out.command * DT
+        lowest = min(lowest, clearance.lowest(q)[0])
+        peak = max(peak, float(np.abs(out.command).max()))
+    sigma = np.linalg.svd(loop.ik.kinematics.jacobian(q), compute_uv=False)[-1]
+    assert sigma0 < 1e-9 < 0.05 < sigma  # it left the singularity
+    assert lowest >= clearance.clearance_m - 1e-3, lowest  # every housing above the table by the clearance
+    assert peak <= loop.ik.controller.config.joint_speed_limit_rad_s + 1e-9
+
+
 def test_target_update_is_a_zero_twist_when_stale_the_prediction_while_bridging_else_nothing():
     assert target_update(TargetStep(State.TRACKING, False)) is None
     stale = target_update(TargetStep(State.STALE_INPUT, True))

@@ -252,13 +252,13 @@ def test_converging_closes_the_gripper_on_its_topic_and_rearm_opens_it(make):
     h = make(grasp_dwell_s=0.05)
     _converge(h)
     assert h.spin_until(lambda: h.status and h.status[-1] == "GRASPED", 10.0)
-    assert h.gripper == [[ROBOTIQ_2F85_CLOSED_RAD]]
+    # the close, re-sent every resend period until the controller is known to have it (TopicGripper)
+    assert h.gripper and all(g == [ROBOTIQ_2F85_CLOSED_RAD] for g in h.gripper)
     assert h.rearm.wait_for_service(timeout_sec=5.0)
     future = h.rearm.call_async(Trigger.Request())
     assert h.spin_until(future.done, 5.0)
     assert future.result().success and "GRASPED" in future.result().message
-    assert h.spin_until(lambda: len(h.gripper) >= 2, 5.0)
-    assert h.gripper[1] == [0.0]  # open command
+    assert h.spin_until(lambda: h.gripper[-1] == [0.0], 5.0)  # open command
 
 
 def test_a_failed_gripper_backend_is_a_fault_with_zeros(make):

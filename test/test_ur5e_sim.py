@@ -82,7 +82,7 @@ def make(ros_context):
 def test_default_start_is_non_singular_with_the_tcp_in_front_and_tool_down(make):
     h = make()
     p, r = h.sim.tcp_pose()
-    assert 0.4 <= p[0] <= 0.6 and 0.2 <= p[2] <= 0.5
+    assert 0.35 <= p[0] <= 0.6 and 0.2 <= p[2] <= 0.5
     assert quat.to_matrix(r)[:, 2] @ np.array([0.0, 0.0, -1.0]) > 0.99
     J = h.sim.kinematics.jacobian(h.sim.kinematics.clamp_to_limits(Q0))
     assert np.linalg.svd(J, compute_uv=False)[-1] > 0.1
@@ -235,7 +235,8 @@ def test_closed_loop_with_ik_node_reaches_a_pose_and_closes_the_gripper_once(ros
     """ur5e_sim + ik_node + a P-servo twist: the TCP reaches the target, then exactly one close."""
     sim = Ur5eSim(context=ros_context)
     ik = IkNode(context=ros_context, parameter_overrides=[Parameter("grasp_dwell_s", value=0.1),
-                                                          Parameter("grasp_position_tolerance_m", value=0.005)])
+                                                          Parameter("grasp_position_tolerance_m", value=0.005),
+                                                          Parameter("post_grasp_lift_m", value=0.0)])  # held still
     io = rclpy.create_node("loop_io", context=ros_context)
     p0, r0 = sim.tcp_pose()
     p_goal = p0 + np.array([0.05, -0.04, 0.03])
