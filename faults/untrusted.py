@@ -319,11 +319,14 @@ class Run:
 
 
 def command_steps(rec: Recorder, t0_s: float, t1_s: float) -> float:
-    """Largest per-command change of any joint velocity in [t0, t1], divided by the nominal cycle (rad/s²)."""
-    _, v = rec.commands.array(t0_s, t1_s)
+    """Largest change of any joint velocity between two commands in [t0, t1] divided by the time between their
+    receipts, but never by less than the nominal cycle (two commands received in one burst were sent a cycle
+    apart at least): rad/s². ik_node's limits are in time, not cycles: a tick that comes late may step further."""
+    t, v = rec.commands.array(t0_s, t1_s)
     if len(v) < 2:
         return 0.0
-    return float(np.max(np.abs(np.diff(v, axis=0)))) * RATE_HZ
+    dt = np.maximum(np.diff(t), 1.0 / RATE_HZ)
+    return float(np.max(np.max(np.abs(np.diff(v, axis=0)), axis=1) / dt))
 
 
 def last_moving_command(rec: Recorder, t0_s: float, t1_s: float) -> float | None:

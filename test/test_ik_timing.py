@@ -250,3 +250,17 @@ def test_after_a_stall_a_finished_stop_stays_at_rest_whatever_the_joint_states_s
     rig.q = rig.q + 0.05  # the joint states say the arm moves (coasting, a push)
     rig.tick(0.2)
     assert not rig.log[-1][1].any()
+
+
+@pytest.mark.parametrize("gap_s", [0.012, 0.03, 0.2])
+def test_after_a_gap_the_command_moves_toward_the_arm_by_no_more_than_the_limit_over_the_gap(kin, gap_s):
+    rig = Rig(kin)
+    rig.cruise()
+    rig.frozen = True  # the arm stopped (its joint states say so), the process then stalls gap_s
+    rig.run([PERIOD] * 3)
+    stored = rig.log[-1][1].copy()
+    rig.tick(gap_s)
+    step = float(np.abs(rig.log[-1][1] - stored).max())
+    assert step <= ACCEL * gap_s + 1e-9  # within the acceleration limit over the time that passed
+    if gap_s >= 0.2:
+        assert step > 0.5 * float(np.abs(stored).max())  # and toward what the arm does

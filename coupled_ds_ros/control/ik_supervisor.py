@@ -41,7 +41,8 @@ controller must not find a stale speed when it resumes).
 the stop ramp. A step later than ``TICK_GAP_PERIODS`` periods after the last one is a gap
 (the process was starved or stopped): the acceleration limiter then restarts from what the arm does now
 (its measured joint velocity, joint by joint never above the command stored before the gap nor of the
-other sign: a push or a noisy estimate must not become a command), and the elapsed time counted toward
+other sign, and no further from that command than the acceleration limit allows over the gap: a push or a
+noisy estimate must not become a command, a stale estimate not a step), and the elapsed time counted toward
 the acceleration step is capped at ``TICK_GAP_PERIODS`` periods. The HOLD probe is the exception: its command
 is bounded by one period's acceleration step, as the arm finds it at once when it resumes.
 
@@ -361,11 +362,14 @@ class IkSupervisor:
         if (elapsed > gap and self.joints.complete and self.joints.fresh(now_s, self.config.command_timeout_s)
                 and math.isfinite(float(measured @ measured))):  # else the stored command is all there is
             # Joint by joint the smaller of the two, and nothing where they disagree in sign: a gap must
-            # not turn a push or a noisy estimate into a command (nor a stop into motion).
+            # not turn a push or a noisy estimate into a command (nor a stop into motion); and no further from
+            # the stored command than the acceleration limit allows over the gap (a stale estimate, or one
+            # reset by a refused message, must not become a step).
             stored = self.controller.qdot_prev_rad_s
             agree = np.sign(measured) == np.sign(stored)
-            self.controller.qdot_prev_rad_s = np.where(agree, np.sign(stored) * np.minimum(np.abs(stored),
-                                                                                          np.abs(measured)), 0.0)
+            toward = np.where(agree, np.sign(stored) * np.minimum(np.abs(stored), np.abs(measured)), 0.0)
+            reach = self.controller.config.joint_accel_limit_rad_s2 * (elapsed - self._dt_s)  # the step adds dt
+            self.controller.qdot_prev_rad_s = np.clip(toward, stored - reach, stored + reach)
             self._stop = None  # a stop in progress goes on from what the arm does now
 
     def begin_shutdown(self) -> None:
