@@ -168,6 +168,45 @@ def test_every_stop_ramps_within_the_acceleration_limit_and_ends_within_the_stop
     assert stopped.size and stopped[0] * DT <= arm.sup.config.command_timeout_s + 0.3 + DT
 
 
+def stop_cycles(arm, start):
+    """Cycles from the first stopping command at ``start`` until the command is exactly zero."""
+    cmds = arm.commands[start:]
+    zero = np.flatnonzero(np.abs(cmds).max(axis=1) == 0.0)
+    assert zero.size, "the arm never stopped"
+    return int(zero[0])
+
+
+def test_a_stop_faster_than_the_acceleration_limit_allows_still_ends_within_max_stop_time(kin):
+    """From 1.5 rad/s the 10 rad/s² limit would need 0.15 s: the stop decelerates harder, ending in 0.05 s."""
+    arm = Arm(kin, resume_after_s=0.0, max_stop_time_s=0.05, command_timeout_s=0.01)
+    arm.twist = 20 * TWIST
+    arm.run_until(lambda h: np.abs(h[1]).max() >= 1.5 - 1e-9)
+    peak = np.abs(arm.commands[-1]).max()
+    arm.twist = None
+    arm.run_until(lambda h: h[2] is State.STALE_INPUT, max_s=0.1)
+    start = len(arm.history) - 2  # the last full command, then the first cycle of the stop
+    arm.cycle(200)
+    n = stop_cycles(arm, start)
+    assert n * DT <= 0.05 + 1e-9
+    decel = np.abs(np.diff(arm.commands[start:start + n + 1], axis=0)).max(axis=1) / DT
+    np.testing.assert_allclose(decel, peak / 0.05, rtol=1e-6)  # one factor, the stop time's deceleration
+
+
+def test_a_slow_stop_uses_the_acceleration_limit_not_the_stop_time(kin):
+    """From 0.5 rad/s the stop time would allow 1.7 rad/s²; the stop decelerates at the 10 rad/s² limit."""
+    arm = Arm(kin, resume_after_s=0.0, max_stop_time_s=0.3, command_timeout_s=0.01)
+    arm.twist = TWIST * 0.5 / 0.18  # peak joint speed about 0.5 rad/s
+    arm.cycle(300)
+    peak = np.abs(arm.commands[-1]).max()
+    assert 0.2 < peak < 1.0
+    arm.twist = None
+    arm.run_until(lambda h: h[2] is State.STALE_INPUT, max_s=0.1)
+    start = len(arm.history) - 2
+    arm.cycle(200)
+    n = stop_cycles(arm, start)
+    assert n == int(np.ceil(peak / (10.0 * DT) - 1e-9))
+
+
 def test_the_acceleration_limit_ramps_a_start(kin):
     arm = Arm(kin, resume_after_s=0.0)
     arm.twist = 10 * TWIST
@@ -240,6 +279,18 @@ def test_the_gripper_closes_exactly_once_after_the_dwell(kin):
     arm.cycle(200)
     assert gripper.calls == ["close"] and arm.sup.gripper_close_requests == 1
     assert arm.history[-1][2] is State.GRASPED and not np.any(arm.commands[-1])
+
+
+@pytest.mark.parametrize("dwell_s", [0.1, 0.6])
+def test_a_reconfigured_grasp_dwell_sets_when_the_gripper_closes(kin, dwell_s):
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=0.3)
+    sup = arm.sup
+    new = IkConfig(**{**vars(sup.config), "grasp_dwell_s": dwell_s})
+    sup.reconfigure(new, sup.controller.config, sup.workspace)
+    converge_target(arm)
+    t_in = arm.t
+    entry = arm.run_until(lambda h: h[2] is State.GRASPING or h[2] is State.GRASPED)
+    assert entry[0] - t_in == pytest.approx(dwell_s + DT, abs=2 * DT)
 
 
 def test_a_target_in_motion_never_triggers_the_close(kin):
@@ -403,6 +454,27 @@ def test_a_second_source_on_an_input_is_a_fault_with_a_ramped_stop(kin):
     assert not np.any(arm.commands[-1])
     arm.sup.source_fault = ""
     arm.run_until(lambda h: h[2] is State.TRACKING, max_s=1.0)
+
+
+def test_one_joint_state_from_a_second_source_faults_until_none_came_for_the_hold_time(kin):
+    """A joint_state_publisher at 10 Hz interleaved with the arm must not stop and restart it at every message:
+    after one conflicting message the supervisor stays in FAULT (ramped stop) for the conflict hold time."""
+    from coupled_ds_ros.control.ik_supervisor import JOINT_STATE_CONFLICT_HOLD_S
+
+    hold_s = JOINT_STATE_CONFLICT_HOLD_S
+    assert hold_s >= 0.5
+    arm = Arm(kin, resume_after_s=0.0)
+    arm.twist = 5 * TWIST
+    arm.run_until(lambda h: np.abs(h[1]).max() > 0.5)
+    t_conflict = arm.t
+    assert arm.sup.on_joint_state(arm.t, list(UR_JOINT_NAMES), [0.0] * 6, arm.t) is not None
+    _, cmd, state, reason = arm.cycle()
+    assert state is State.FAULT and "two sources" in reason
+    assert 0 < np.abs(cmd).max() < np.abs(arm.commands[-2]).max()  # a ramped stop
+    while arm.t < t_conflict + hold_s - 1e-9:  # the arm's own stream is clean all along
+        assert arm.cycle()[2] is State.FAULT
+    assert not np.any(arm.commands[-1])
+    arm.run_until(lambda h: h[2] is State.TRACKING, max_s=2 * DT)
 
 
 def test_a_node_that_checks_the_graph_commands_only_zeros_until_a_check_after_the_settle_time(kin):

@@ -191,6 +191,8 @@ class IkSupervisor:
         self._hold_since_s: float | None = None
         self._probe_ok = 0
         self._q_cmd: np.ndarray | None = None  # position interface: integrated command (model order)
+        self._stop_decel_rad_s2: float | None = None  # the deceleration of the stop in progress (None: none)
+        self._ramped = False  # this cycle's command is a stop's ramp
         self.grasp_attempts = 0  # closes that ended on nothing since the last re-arm
         self.missed_grasps = 0  # closes that ended on nothing, in total
         self.gripper_close_requests = 0
@@ -312,11 +314,14 @@ class IkSupervisor:
 
     def step(self, now_s: float) -> IkOutput:
         """This cycle's command for the inputs held at ``now_s`` (s, the caller's clock)."""
+        self._ramped = False
         try:
             state, reason, qdot = self._decide(now_s)
         except Exception as exc:  # never leave the last (moving) command standing
             self._phase, self._phase_reason = _Phase.FAULT, f"internal error: {type(exc).__name__}: {exc}"
             state, reason, qdot = State.FAULT, self._phase_reason, None
+        if not self._ramped:
+            self._stop_decel_rad_s2 = None  # the next ramp is a new stop
         if qdot is None or not math.isfinite(float(qdot @ qdot)):
             qdot = np.zeros(self.kinematics.nv)
             self.controller.reset()
@@ -429,13 +434,22 @@ class IkSupervisor:
         return qdot
 
     def _ramp_down(self) -> np.ndarray:
-        """One cycle of a controlled stop: the last command scaled toward zero by one factor."""
+        """One cycle of a controlled stop: the last command scaled toward zero by one factor.
+
+        The deceleration (rad/s², of the fastest joint) is chosen in the stop's first cycle and kept to its end:
+        the acceleration limit, or the stop's starting peak speed over ``max_stop_time_s`` when that is more, so
+        the speed falls linearly and the stop ends within ``max_stop_time_s`` (recomputed from the shrinking
+        speed every cycle it would decay geometrically and take longer).
+        """
+        self._ramped = True
         prev = self.controller.qdot_prev_rad_s
         peak = float(np.abs(prev).max())
         if peak == 0.0:
             return prev.copy()
-        decel = max(self.controller.config.joint_accel_limit_rad_s2, peak / self.config.max_stop_time_s)
-        qdot = prev * max(0.0, 1.0 - decel * self.dt_s / peak)
+        if self._stop_decel_rad_s2 is None:
+            accel = self.controller.config.joint_accel_limit_rad_s2
+            self._stop_decel_rad_s2 = max(accel, peak / self.config.max_stop_time_s)
+        qdot = prev * max(0.0, 1.0 - self._stop_decel_rad_s2 * self.dt_s / peak)
         self.controller.qdot_prev_rad_s = qdot
         return qdot.copy()
 
