@@ -462,7 +462,6 @@ def test_one_joint_state_from_a_second_source_faults_until_none_came_for_the_hol
     from coupled_ds_ros.control.ik_supervisor import JOINT_STATE_CONFLICT_HOLD_S
 
     hold_s = JOINT_STATE_CONFLICT_HOLD_S
-    assert hold_s >= 0.5
     arm = Arm(kin, resume_after_s=0.0)
     arm.twist = 5 * TWIST
     arm.run_until(lambda h: np.abs(h[1]).max() > 0.5)
@@ -475,6 +474,7 @@ def test_one_joint_state_from_a_second_source_faults_until_none_came_for_the_hol
         assert arm.cycle()[2] is State.FAULT
     assert not np.any(arm.commands[-1])
     arm.run_until(lambda h: h[2] is State.TRACKING, max_s=2 * DT)
+    assert hold_s >= 0.5  # long enough to span several messages of a 10 Hz publisher
 
 
 def test_a_node_that_checks_the_graph_commands_only_zeros_until_a_check_after_the_settle_time(kin):
