@@ -18,14 +18,14 @@ DEMO_OUT ?= out/demo
 BENCH_ARGS ?=
 FAULT_ARGS ?=
 
-.PHONY: setup demo test lint bench faults grasp-bench clean
+.PHONY: setup demo test lint bench faults grasp-bench mutation clean
 
 setup: $(STAMP)
 
-$(STAMP): requirements.txt benchmarks/requirements.txt setup.py package.xml
+$(STAMP): requirements.txt benchmarks/requirements.txt requirements-dev.txt setup.py package.xml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip 'setuptools<80' wheel
-	$(PY) -m pip install -q -r requirements.txt -r benchmarks/requirements.txt
+	$(PY) -m pip install -q -r requirements.txt -r benchmarks/requirements.txt -r requirements-dev.txt
 	$(PY) -m pip install -q --no-build-isolation --no-deps -e .
 	$(PY) scripts/ament_dev_install.py $(VENV)
 	# ros2cli and launch from their Jazzy sources (not on PyPI), where ../shared has them (dev machines, CI)
@@ -64,5 +64,11 @@ faults: $(STAMP)
 grasp-bench: $(STAMP)
 	$(PY) benchmarks/grasp_bench.py $(GRASP_BENCH_ARGS)
 
+# Mutation testing (mutmut) of control/ and core/ against the fast fake-clock unit tests; writes docs/testing.md.
+# Not part of `make test`: one worker at nice 15, about an hour per package. MUTATION_ARGS="--only control".
+MUTATION_ARGS ?=
+mutation: $(STAMP)
+	$(PY) scripts/mutation.py $(MUTATION_ARGS)
+
 clean:
-	rm -rf build install log out .ros .cache .pytest_cache
+	rm -rf build install log out .ros .cache .pytest_cache mutants

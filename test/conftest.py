@@ -59,9 +59,33 @@ def ros_context(monkeypatch):
     claim.release()
 
 
+def _preload_default_ds():
+    """``COUPLED_DS_TEST_MODEL_FILE``: the default DS, loaded from that model file with its kernels warm.
+
+    ``make mutation`` sets it for the control/ run: thousands of short pytest sessions forked from one process
+    that imported this file, against mutants that cannot change the fit (core/ is not mutated in that run);
+    loaded here, before the fork, neither the fit nor numba's first calls are paid per session.
+    """
+    path = os.environ.get("COUPLED_DS_TEST_MODEL_FILE")
+    if not path:
+        return None
+    from coupled_ds_ros.core import dls_kernel, ds_step_kernel
+    from coupled_ds_ros.core.model_io import load_model
+
+    ds = load_model(path)
+    dls_kernel.warm()
+    ds_step_kernel.warm(ds.evaluator()._args)
+    return ds
+
+
+_PRELOADED_DS = _preload_default_ds()
+
+
 @pytest.fixture(scope="session")
 def default_ds():
     """The DS fitted to the shipped default demonstration (fitted once per test session)."""
+    if _PRELOADED_DS is not None:
+        return _PRELOADED_DS
     from coupled_ds_ros.core.coupled_ds import CoupledDS
     from coupled_ds_ros.core.demonstration import load_demonstration
     from coupled_ds_ros.paths import config_file

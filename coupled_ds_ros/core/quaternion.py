@@ -18,7 +18,7 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 _SMALL = 1e-12
 
 
-def hamilton(aw, ax, ay, az, bw, bx, by, bz):
+def hamilton(aw, ax, ay, az, bw, bx, by, bz):  # pragma: no mutate block (numba compiles it: no trampoline)
     """The Hamilton product ``a ⊗ b`` on components (the package's one implementation of it).
 
     Plain arithmetic, so it serves floats (the per-tick frame maths), numpy arrays (:func:`mul`) and
@@ -32,7 +32,7 @@ def hamilton(aw, ax, ay, az, bw, bx, by, bz):
     )
 
 
-def rotate_components(w, x, y, z, vx, vy, vz):
+def rotate_components(w, x, y, z, vx, vy, vz):  # pragma: no mutate block (numba compiles it: no trampoline)
     """``R(q) v`` on components for a unit ``q``: ``v + w t + r × t`` with ``t = 2 r × v``.
 
     Like :func:`hamilton`, one implementation for floats, arrays and numba. Returns ``(x, y, z)``.

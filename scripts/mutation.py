@@ -1,0 +1,314 @@
+"""Mutation testing of coupled_ds_ros/control/ and coupled_ds_ros/core/ with mutmut; writes docs/testing.md.
+
+    python scripts/mutation.py [--only control|core ...] [--keep] [--report-only] [--out docs/testing.md]
+    make mutation
+
+mutmut's settings (what it copies, which test files it runs) are the ``[mutmut]`` section of setup.cfg: the
+fast fake-clock unit tests only (no rclpy, no DDS). Each package is one ``mutmut run`` with one worker, at
+nice 15 (the machine is shared). ``--keep`` reuses ``mutants/`` (mutmut then re-checks only what changed);
+without it the run starts from scratch. ``--report-only`` writes the document from the results on disk.
+
+Surviving mutants judged equivalent (no behaviour changes) are listed with the reason in
+test/mutation_equivalent.toml, keyed by a description that does not depend on mutmut's numbering::
+
+    [[equivalent]]
+    mutant = "coupled_ds_ros.control.gripper:ConvergenceMonitor.rearm: self.fired = False → self.fired = None"
+    why = "..."
+
+The key is ``module:function: removed line(s) → added line(s)`` (stripped, ``; ``-joined), as this script prints
+for every survivor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import configparser
+import datetime
+import importlib.metadata
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+import tomllib
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("control", "core")
+EQUIVALENT_FILE = ROOT / "test" / "mutation_equivalent.toml"
+CAUGHT = ("killed", "timeout")  # a test failed, or the mutant made the tests hang (mutmut's timeout)
+MODEL_ENV = "COUPLED_DS_TEST_MODEL_FILE"  # test/conftest.py: load the default DS from this file
+
+
+@dataclass
+class Mutant:
+    name: str  # mutmut's (numbered) name
+    status: str
+    module: str = ""
+    function: str = ""
+    diff: str = ""
+    key: str = ""  # the stable description
+
+
+@dataclass
+class ModuleScore:
+    module: str
+    statuses: Counter = field(default_factory=Counter)
+    equivalent: int = 0
+
+    @property
+    def total(self) -> int:
+        return sum(self.statuses.values())
+
+    @property
+    def caught(self) -> int:
+        return sum(self.statuses[s] for s in CAUGHT)
+
+
+def split_name(name: str) -> tuple[str, str]:
+    """``coupled_ds_ros.control.ik_supervisor.xǁIkSupervisorǁ_ramp_down__mutmut_3`` → (module, ``Class.method``)."""
+    parts = name.split(".")
+    for i, part in enumerate(parts):
+        if part.startswith(("x_", "xǁ")):
+            func = ".".join(parts[i:]).rsplit("__mutmut_", 1)[0]
+            func = func[2:] if func.startswith("x_") else ".".join(p for p in func[2:].split("ǁ") if p)
+            return ".".join(parts[:i]), func
+    return name.rsplit("__mutmut_", 1)[0], ""
+
+
+def stable_key(module: str, function: str, diff: str) -> str:
+    """``module:function: removed → added`` from a unified diff."""
+    removed, added = [], []
+    for line in diff.splitlines():
+        if line.startswith(("---", "+++", "@@")):
+            continue
+        if line.startswith("-"):
+            removed.append(" ".join(line[1:].split()))
+        elif line.startswith("+"):
+            added.append(" ".join(line[1:].split()))
+    return f"{module}:{function}: {'; '.join(removed)} → {'; '.join(added)}"
+
+
+def mutmut(args: list[str], *, nice: bool = False, capture: bool = True,
+           env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    preexec = (lambda: os.nice(15)) if nice else None
+    return subprocess.run([sys.executable, "-m", "mutmut", *args], cwd=ROOT, text=True, preexec_fn=preexec, env=env,
+                          stdout=subprocess.PIPE if capture else None, stderr=subprocess.STDOUT if capture else None,
+                          check=False)
+
+
+def fit_default_model() -> Path:
+    """The default DS fitted by the unmutated code, saved where test/conftest.py loads it (``MODEL_ENV``)."""
+    path = ROOT / ".cache" / "mutation" / "default_ds.npz"
+    code = ("import sys; from coupled_ds_ros.core.coupled_ds import CoupledDS; "
+            "from coupled_ds_ros.core.demonstration import load_demonstration; "
+            "from coupled_ds_ros.core.model_io import save_model; from coupled_ds_ros.paths import config_file; "
+            "save_model(sys.argv[1], CoupledDS.fit(load_demonstration(config_file('default_demo.csv'))))")
+    subprocess.run([sys.executable, "-c", code, str(path)], cwd=ROOT, check=True)
+    return path
+
+
+def read_results() -> list[Mutant]:
+    out = mutmut(["results", "--all", "true"])
+    if out.returncode != 0:
+        raise SystemExit(f"mutmut results failed:\n{out.stdout}")
+    mutants = []
+    for line in out.stdout.splitlines():
+        m = re.match(r"^\s+(\S+__mutmut_\d+): (.+)$", line)
+        if m:
+            mutant = Mutant(m.group(1), m.group(2).strip())
+            mutant.module, mutant.function = split_name(mutant.name)
+            mutants.append(mutant)
+    return mutants
+
+
+def fill_diff(mutant: Mutant) -> None:
+    out = mutmut(["show", mutant.name])
+    mutant.diff = "\n".join(line for line in out.stdout.splitlines() if not line.startswith("# "))
+    mutant.key = stable_key(mutant.module, mutant.function, mutant.diff)
+
+
+def load_equivalent() -> dict[str, str]:
+    if not EQUIVALENT_FILE.exists():
+        return {}
+    data = tomllib.loads(EQUIVALENT_FILE.read_text(encoding="utf-8"))
+    judged = {}
+    for entry in data.get("equivalent", []):
+        if not {"mutant", "why"} <= entry.keys():
+            raise SystemExit(f"{EQUIVALENT_FILE.name}: an entry needs 'mutant' and 'why', got {sorted(entry)}")
+        judged[entry["mutant"]] = entry["why"]
+    return judged
+
+
+def mutmut_settings() -> dict[str, list[str]]:
+    cfg = configparser.ConfigParser()
+    cfg.read(ROOT / "setup.cfg", encoding="utf-8")
+    return {k: [x for x in v.split("\n") if x] for k, v in cfg["mutmut"].items()}
+
+
+def not_mutated_functions(package: str) -> list[str]:
+    """Functions mutmut leaves alone, read from the source: decorated ones (mutmut 3 mutates no decorated
+    function but ``@staticmethod``/``@classmethod``: here the numba ``@jit`` kernels and properties) and
+    those marked ``# pragma: no mutate block``."""
+    found = []
+    for path in sorted((ROOT / "coupled_ds_ros" / package).glob("*.py")):
+        source = path.read_text(encoding="utf-8")
+        lines = source.splitlines()
+        module = f"coupled_ds_ros.{package}.{path.stem}"
+        for node in ast.walk(ast.parse(source)):
+            if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                continue
+            names = [ast.unparse(d) for d in node.decorator_list]
+            if names and names not in (["staticmethod"], ["classmethod"]):
+                found.append(f"`{module}.{node.name}` (@{', @'.join(names)})")
+            elif "pragma: no mutate block" in lines[node.lineno - 1]:
+                found.append(f"`{module}.{node.name}` (pragma: {lines[node.lineno - 1].split('block', 1)[1].strip()})")
+    return found
+
+
+def git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=ROOT, text=True, capture_output=True, check=False).stdout.strip()
+
+
+def write_report(out_path: Path, mutants: list[Mutant], runs: dict[str, float], packages: list[str],
+                 commands: list[str]) -> tuple[dict[str, ModuleScore], list[Mutant]]:
+    judged = load_equivalent()
+    scores: dict[str, ModuleScore] = {}
+    survivors = []
+    for m in mutants:
+        pkg = m.module.split(".")[1] if m.module.count(".") >= 1 else ""
+        if pkg not in packages:
+            continue
+        score = scores.setdefault(m.module, ModuleScore(m.module))
+        score.statuses[m.status] += 1
+        if m.status not in CAUGHT:
+            fill_diff(m)
+            survivors.append(m)
+            if m.key in judged:
+                score.equivalent += 1
+    settings = mutmut_settings()
+    version = importlib.metadata.version("mutmut")
+    commit = git("rev-parse", "--short", "HEAD")
+    dirty = " (with uncommitted changes)" if git("status", "--porcelain", "--untracked-files=no") else ""
+    lines = [
+        "# Testing: mutation score of control/ and core/",
+        "",
+        "Generated by `scripts/mutation.py` (`make mutation`); do not edit by hand. Surviving mutants judged",
+        "equivalent are read from `test/mutation_equivalent.toml` (the judgement and its reason live there).",
+        "",
+        f"- Tool: mutmut {version} (pinned in requirements-dev.txt), one worker (`--max-children 1`), nice 15.",
+        f"- Code: commit {commit}{dirty}; run finished {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC.",
+        "- Command(s), from the checkout root:",
+        "",
+        *[f"      {c}" for c in commands],
+        "",
+        "- Tests run against each mutant (setup.cfg `[mutmut]`; mutmut runs, per mutant, the ones among these",
+        "  that executed the mutated function in its clean run): "
+        + ", ".join(f"`{t}`" for t in settings.get("pytest_add_cli_args_test_selection", [])) + ".",
+        "- Caught = killed (a test failed) + timeout (the tests ran past mutmut's limit on the mutant).",
+        "  Score = caught / mutants; the last column leaves out the survivors judged equivalent.",
+        "",
+    ]
+    for pkg in packages:
+        rows = sorted((s for s in scores.values() if s.module.split(".")[1] == pkg), key=lambda s: s.module)
+        lines += [f"## coupled_ds_ros/{pkg}/", ""]
+        if pkg not in runs and not rows:
+            lines += ["Not run.", ""]
+            continue
+        if pkg in runs:
+            lines += [f"`mutmut run` wall time: {runs[pkg] / 60:.1f} min.", ""]
+        lines += ["| module | mutants | killed | timeout | survived | no tests | other | score | equivalent | "
+                  "score without them |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        total = ModuleScore(f"coupled_ds_ros/{pkg}/ (all)")
+        for s in [*rows, total]:
+            if s is not total:
+                total.statuses.update(s.statuses)
+                total.equivalent += s.equivalent
+            st = s.statuses
+            other = s.total - sum(st[k] for k in ("killed", "timeout", "survived", "no tests"))
+            real = s.total - s.equivalent
+            name = f"**{s.module}**" if s is total else f"`{s.module.split('.')[-1]}`"
+            lines.append(f"| {name} | {s.total} | {st['killed']} | {st['timeout']} | {st['survived']} | "
+                         f"{st['no tests']} | {other} | {s.caught}/{s.total} ({_pct(s.caught, s.total)}) | "
+                         f"{s.equivalent} | {s.caught}/{real} ({_pct(s.caught, real)}) |")
+        others = Counter()
+        for s in rows:
+            others.update({k: v for k, v in s.statuses.items() if k not in ("killed", "timeout", "survived",
+                                                                            "no tests")})
+        if others:
+            lines += ["", "Other: " + ", ".join(f"{v} {k}" for k, v in sorted(others.items())) + "."]
+        lines.append("")
+        skipped = not_mutated_functions(pkg)
+        if skipped:
+            lines += ["Functions with no mutants (read from the source): " + "; ".join(skipped) + ".", ""]
+        pkg_survivors = [m for m in survivors if m.module.split(".")[1] == pkg]
+        eq = [m for m in pkg_survivors if m.key in judged]
+        open_ = [m for m in pkg_survivors if m.key not in judged]
+        lines += [f"### Surviving mutants judged equivalent ({len(eq)})", ""]
+        lines += [f"- `{m.key}` ({m.status}): {judged[m.key]}" for m in eq] or ["None."]
+        lines += ["", f"### Surviving mutants not judged equivalent ({len(open_)})", ""]
+        lines += [f"- `{m.key}` ({m.status})" for m in open_] or ["None."]
+        lines.append("")
+    seen = {m.key for m in survivors}
+    stale = [k for k in judged if k not in seen and any(k.startswith(f"coupled_ds_ros.{p}.") for p in packages)]
+    if stale:
+        lines += ["## Entries of test/mutation_equivalent.toml that matched no survivor", "",
+                  *[f"- `{k}`" for k in stale], ""]
+    out_path.write_text("\n".join(lines), encoding="utf-8")
+    return scores, survivors
+
+
+def _pct(a: int, b: int) -> str:
+    return f"{100.0 * a / b:.1f} %" if b else "–"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", nargs="+", choices=PACKAGES, default=list(PACKAGES))
+    ap.add_argument("--keep", action="store_true", help="reuse mutants/ (incremental)")
+    ap.add_argument("--report-only", action="store_true", help="write the document from the results on disk")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "testing.md")
+    args = ap.parse_args()
+    try:
+        importlib.metadata.version("mutmut")
+    except importlib.metadata.PackageNotFoundError:
+        raise SystemExit("mutmut is not installed: `make setup` installs requirements-dev.txt") from None
+    runs: dict[str, float] = {}
+    commands = []
+    if not args.report_only:
+        if not args.keep:
+            shutil.rmtree(ROOT / "mutants", ignore_errors=True)
+        for pkg in args.only:
+            cmd = ["run", "--max-children", "1", f"coupled_ds_ros.{pkg}.*"]
+            env = dict(os.environ)
+            env.pop(MODEL_ENV, None)
+            prefix = ""
+            if pkg == "control":  # core/ is not mutated in this run: the fit cannot change, fit it once
+                env[MODEL_ENV] = str(fit_default_model())
+                prefix = f"{MODEL_ENV}={Path(env[MODEL_ENV]).relative_to(ROOT)} "
+            commands.append(f"{prefix}nice -n 15 python -m mutmut " + " ".join(cmd[:-1]) + f" '{cmd[-1]}'")
+            print("mutation:", commands[-1], flush=True)
+            t0 = time.monotonic()
+            done = mutmut(cmd, nice=True, capture=False, env=env)
+            runs[pkg] = time.monotonic() - t0
+            if done.returncode != 0:
+                raise SystemExit(f"mutmut run for {pkg}/ exited {done.returncode}")
+    else:
+        commands.append("(results on disk from an earlier `mutmut run`)")
+    scores, survivors = write_report(args.out, read_results(), runs, args.only, commands)
+    for pkg in args.only:
+        rows = [s for s in scores.values() if s.module.split(".")[1] == pkg]
+        caught, total = sum(s.caught for s in rows), sum(s.total for s in rows)
+        print(f"{pkg}/: {caught}/{total} caught ({_pct(caught, total)})")
+    for m in survivors:
+        print(f"  {m.status}: {m.key}")
+    print(f"wrote {args.out.relative_to(ROOT) if args.out.is_relative_to(ROOT) else args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
