@@ -196,3 +196,55 @@ def test_no_standoff_for_a_target_at_rest_or_when_turned_off(default_ds):
         feed(c, 0.0, P_G, Q_G, v_G=v, w_G=np.zeros(3))
         c.step(0.0)
         assert c.standoff_now_m == 0.0
+
+
+# ------------------------------------------------------------------ diagnostics and in-process inputs
+
+
+def test_a_measured_tcp_pose_is_stored_as_given_and_a_non_finite_one_is_refused(ctrl):
+    p, q = P_G + 0.1, Q_G.copy()
+    assert ctrl.on_measured_ee_pose(1.0, p, q) is None
+    assert ctrl.ee_pose[0] is p and ctrl.ee_pose[1] is q  # FK output: no copy, no check beyond finiteness
+    assert ctrl.input_ages_s(1.25)["ee_pose"] == pytest.approx(0.25)
+    for bad_p, bad_q in ((np.array([np.nan, 0.0, 0.0]), Q_G), (P_G, np.array([np.inf, 0.0, 0.0, 0.0]))):
+        assert ctrl.on_measured_ee_pose(2.0, bad_p, bad_q) == "non-finite"
+    assert ctrl.rejected == {"target": 0, "target_twist": 0, "ee_pose": 2}
+    assert ctrl.ee_pose[0] is p  # the last good pose is kept, with its receipt time
+    assert ctrl.input_ages_s(2.0)["ee_pose"] == pytest.approx(1.0)
+
+
+def test_a_checked_target_that_is_not_finite_is_counted_and_refused(ctrl):
+    assert ctrl.on_target(0.0, "", np.array([np.nan, 0.0, 0.0]), Q_G, checked=True) == "non-finite"
+    assert ctrl.on_target(0.0, "", P_G, np.array([1.0, np.inf, 0.0, 0.0]), checked=True) == "non-finite"
+    assert ctrl.rejected == {"target": 2, "target_twist": 0, "ee_pose": 0}
+    assert ctrl.target is None
+    assert ctrl.on_target(0.0, "", P_G, Q_G, checked=True) is None  # the frame is not checked
+    np.testing.assert_array_equal(ctrl.target[0], P_G)
+
+
+def test_inputs_are_fresh_only_while_both_poses_are_within_their_timeouts(ctrl):
+    c = ctrl.config
+    assert not ctrl.inputs_fresh(0.0)
+    feed(ctrl, 0.0, P_G + 0.1, Q_G)
+    assert ctrl.inputs_fresh(0.0)
+    assert ctrl.inputs_fresh(c.ee_pose_timeout_s)  # at the timeout: still fresh
+    assert not ctrl.inputs_fresh(c.ee_pose_timeout_s + DT)  # the TCP pose went stale
+    ctrl.on_ee_pose(c.target_timeout_s, "base_link", P_G + 0.1, Q_G)
+    assert ctrl.inputs_fresh(c.target_timeout_s)
+    assert not ctrl.inputs_fresh(c.target_timeout_s + DT)  # now the target did
+    ctrl.on_measured_ee_pose(c.target_timeout_s + DT, P_G + 0.1, Q_G)
+    assert not ctrl.inputs_fresh(c.target_timeout_s + DT)
+
+
+def test_input_ages_are_the_seconds_since_each_input_was_accepted(ctrl):
+    assert ctrl.input_ages_s(5.0) == {"target": np.inf, "target_twist": np.inf, "ee_pose": np.inf}
+    ctrl.on_target(1.0, "base_link", P_G, Q_G)
+    ctrl.on_target_twist(2.0, "base_link", np.zeros(3), np.zeros(3))
+    ctrl.on_ee_pose(3.0, "base_link", P_G, Q_G)
+    assert ctrl.input_ages_s(5.0) == pytest.approx({"target": 4.0, "target_twist": 3.0, "ee_pose": 2.0})
+
+
+def test_every_held_output_is_a_six_vector_of_zeros(ctrl):
+    out = ctrl.step(0.0)
+    assert out.twist_base.shape == (6,) and not np.any(out.twist_base)
+    assert out.reason == "no target received yet"

@@ -48,6 +48,9 @@ class Gripper:
         self.calls.append("open")
         return SimpleNamespace(ok=True, message="opened", object_detected=None)
 
+    def disconnect(self):
+        self.calls.append("disconnect")
+
 
 class Arm:
     """Supervisor + a simulated arm + a fake clock. ``frozen``: a protective stop (the arm ignores commands)."""
@@ -584,3 +587,88 @@ def test_the_links_stop_above_the_table_while_the_tcp_is_commanded_on(kin, enabl
     else:
         assert arm.sup.clearance is None
         assert min(lowest) < 0.0  # without it the elbow housing goes into the table
+
+
+# ------------------------------------------------------------------ diagnostics and replacements
+
+
+def test_input_ages_are_the_seconds_since_each_input_was_accepted(kin):
+    arm = Arm(kin)
+    sup = arm.sup
+    assert sup.input_ages_s(T0) == {"joint_states": np.inf, "twist": np.inf, "target": np.inf}
+    sup.on_joint_state(T0, list(UR_JOINT_NAMES), Q0.tolist(), T0)
+    sup.on_twist(T0 + 0.5, FRAME, T0 + 0.5, TWIST[:3], TWIST[3:])
+    p, q = arm.tcp()
+    sup.on_target(T0 + 1.0, FRAME, p, q)
+    assert sup.input_ages_s(T0 + 2.0) == pytest.approx({"joint_states": 2.0, "twist": 1.5, "target": 1.0})
+
+
+def test_the_grasp_gate_reports_errors_tolerances_dwell_and_what_the_close_waits_for(kin):
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=0.3, grasp_position_tolerance_m=0.004,
+              grasp_orientation_tolerance_rad=0.04, target_timeout_s=0.4)
+    p, q = arm.tcp()
+    arm.target = (p + np.array([0.002, 0.0, 0.0]), q)  # 2 mm off: within tolerance, the dwell runs
+    arm.twist = np.zeros(6)
+    arm.cycle(51)  # 0.1 s within tolerance
+    gate = arm.sup.grasp_gate(arm.t)
+    assert gate.keys() == {"position_error_m", "position_tolerance_m", "orientation_error_rad",
+                           "orientation_tolerance_rad", "dwell_s", "target_at_rest", "target_speed_m_s_rad_s",
+                           "target_age_s", "gripper_busy", "target_timeout_s"}
+    assert gate["position_error_m"] == pytest.approx(0.002, abs=1e-4)
+    assert gate["position_tolerance_m"] == 0.004 and gate["orientation_tolerance_rad"] == 0.04
+    assert gate["orientation_error_rad"] == pytest.approx(0.0, abs=1e-6)
+    assert gate["dwell_s"] == pytest.approx(0.1 + DT, abs=DT)
+    assert gate["target_at_rest"] is True and gate["gripper_busy"] is False
+    assert gate["target_speed_m_s_rad_s"] == (0.0, 0.0)
+    assert gate["target_age_s"] == pytest.approx(DT)
+    assert gate["target_timeout_s"] == 0.4
+    arm.sup.on_target_twist(arm.t, np.array([0.1, 0.0, 0.0]), np.array([0.0, 0.2, 0.0]))
+    gate = arm.sup.grasp_gate(arm.t)
+    assert gate["target_at_rest"] is False
+    assert gate["target_speed_m_s_rad_s"] == pytest.approx((0.1, 0.2))
+
+
+def test_a_target_twist_that_is_not_finite_is_refused_and_counted(kin):
+    sup = Arm(kin).sup
+    assert sup.on_target_twist(T0, np.array([np.nan, 0, 0]), np.zeros(3)) == "non-finite"
+    assert sup.on_target_twist(T0, np.zeros(3), np.array([0, np.inf, 0])) == "non-finite"
+    assert sup.rejected["target_twist"] == 2
+    assert sup.on_target_twist(T0, [0, 0, 1], [0, 0, 0]) is None  # lists of ints are numbers too
+    assert sup.grasp_gate(T0)["target_speed_m_s_rad_s"] == (1.0, 0.0)
+    assert sup.rejected["target_twist"] == 2
+
+
+def test_settings_are_built_from_a_parameter_dictionary_ignoring_unknown_keys():
+    config = IkConfig.from_values({"rate_hz": 250.0, "hold_s": 0.7, "not_a_setting": 1})
+    assert config.rate_hz == 250.0 and config.hold_s == 0.7
+    assert config.max_stop_time_s == IkConfig().max_stop_time_s
+    assert IkConfig.from_values({}) == IkConfig()
+
+
+def test_a_new_arm_model_restarts_the_joint_states_and_refuses_other_joints(kin):
+    arm = Arm(kin, resume_after_s=0.0, command_interface="position")
+    arm.cycle(20)
+    sup = arm.sup
+    sup.set_kinematics(ArmKinematics.from_default())
+    assert not sup.joints.complete and not np.any(sup.last_qdot_model)
+    out = sup.step(arm.t)  # no joint states since the change: nothing known
+    assert out.state is State.STALE_INPUT and np.all(np.isnan(out.command))
+    arm.cycle(5)
+    assert arm.history[-1][2] is State.TRACKING
+    np.testing.assert_allclose(arm.history[-1][1], arm.q, atol=0.01)  # restarted from the measured position
+    other = SimpleNamespace(joint_names=("a", "b", "c", "d", "e", "f"))
+    with pytest.raises(ValueError, match="differ from"):
+        sup.set_kinematics(other)
+
+
+def test_a_new_gripper_backend_shuts_the_old_one_down_and_takes_the_next_close(kin):
+    old, new = Gripper(), Gripper()
+    arm = Arm(kin, gripper=old, resume_after_s=0.0)
+    old_worker = arm.sup.gripper
+    arm.sup.set_gripper(new)
+    assert old_worker is not arm.sup.gripper and old.calls == ["disconnect"]
+    converge_target(arm)
+    arm.run_until(lambda h: h[2] is State.GRASPED)
+    assert old.calls == ["disconnect"] and new.calls == ["close"]
+    arm.sup.shutdown()
+    assert new.calls == ["close", "disconnect"]
