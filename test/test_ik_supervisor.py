@@ -374,6 +374,17 @@ def test_a_protective_stop_gives_hold_and_the_resume_has_no_jump(kin):
     assert np.abs(cmds[-1]).max() > 0.05  # and motion resumed
 
 
+def test_a_probe_counts_as_executed_from_half_the_command_on():
+    from coupled_ds_ros.control.follow_monitor import FollowMonitor
+
+    f = FollowMonitor()
+    cmd = np.array([0.02, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert f.executes(cmd, 0.5 * cmd) and f.executes(cmd, cmd)
+    assert not f.executes(cmd, 0.49 * cmd)
+    assert f.executes(cmd, 0.3 * cmd, ratio=0.3) and not f.executes(cmd, 0.29 * cmd, ratio=0.3)
+    assert not f.executes(np.zeros(6), np.zeros(6))  # nothing commanded: nothing executed
+
+
 def test_a_slowed_arm_still_counts_as_following(kin):
     arm = Arm(kin, resume_after_s=0.0, follow_timeout_s=0.2)
     arm.cycle(10)

@@ -55,3 +55,33 @@ def test_a_replay_of_old_positions_is_refused_while_the_arm_moves():
         q[0] += 0.002
         assert m.update(0.002 * k, names, q.tolist(), 0.002 * k) is None
     assert "second source" in m.update(1.0, names, Q0.tolist(), 1.0)  # fresh stamp, positions 1 s old
+
+
+def test_the_reason_names_every_problem_exactly():
+    g = SourceGuard(["/a", "/b"], ["/cmd"], "/me")
+    reason = g.check(0.0, {"/a": ["/x", "/y", "/x"], "/b": ["/z"], "/cmd": ["/me", "/w", "/v"]})
+    assert reason == "2 publishers on /a: /x, /y; another publisher on /cmd: /v, /w"
+    assert g.reason == reason
+
+
+def test_the_verdict_clears_after_exactly_clear_s_of_a_clean_graph_and_defaults_to_one_second():
+    g = guard()
+    assert g.clear_s == 1.0
+    g.check(0.0, {"/coupled_ds/twist": ["/a", "/b"]})
+    assert g.check(2.0, {}) and g.check(2.999, {})
+    assert g.check(3.0, {}) == ""
+    assert g.check(3.5, {"/coupled_ds/twist": ["/a", "/b"]})  # a new problem: the clock starts over
+    assert g.check(4.0, {}) and g.check(4.9, {})
+    assert g.check(5.0, {}) == ""
+
+
+def test_the_age_of_the_joint_states_is_the_oldest_joint_and_every_rejection_is_counted():
+    m = JointStateMerger(UR_JOINT_NAMES)
+    names = list(UR_JOINT_NAMES)
+    assert m.age_s(1.0) == np.inf
+    m.update(1.0, names[:3], Q0[:3].tolist(), 1.0)
+    m.update(1.5, names[3:], Q0[3:].tolist(), 1.5)
+    assert m.age_s(2.0) == 1.0  # the oldest of the six
+    assert m.update(2.0, names, [np.nan] * 6, 2.0) is not None
+    assert m.update(2.0, names[:1] * 2, [0.0, 0.0], 2.0) is not None
+    assert m.rejected == 2
