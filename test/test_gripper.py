@@ -355,3 +355,162 @@ def test_async_socket_close_does_not_block_the_caller():
         g.shutdown()
     assert returned_s < 0.1  # before the 0.2 s activation
     assert result is not None and result.ok and result.object_detected is True, result
+
+
+# ------------------------------------------------------------------ backends: what they say and pass on
+
+
+def test_make_backend_passes_every_setting_to_the_backend():
+    sent = []
+    topic = make_backend("topic", publish=sent.append, closed_position_rad=0.6, open_position_rad=0.1,
+                         resend_period_s=0.5)
+    assert (topic.closed_position_rad, topic.open_position_rad, topic.resend_period_s) == (0.6, 0.1, 0.5)
+    topic.close()
+    assert sent == [[0.6]]
+    sock = make_backend("socket", host="10.0.0.7", port=1234, timeout_s=0.7, speed=100)
+    assert (sock.host, sock.port, sock.timeout_s, sock.speed) == ("10.0.0.7", 1234, 0.7, 100)
+    default = make_backend("socket")
+    assert (default.host, default.timeout_s) == ("127.0.0.1", 2.0)
+    assert make_backend("topic", publish=sent.append).resend_period_s == 0.2
+    with pytest.raises(ValueError, match=r"^the topic gripper backend needs a publish callable$"):
+        make_backend("topic")
+    with pytest.raises(ValueError, match=r"^unknown gripper backend 'grpc' \(one of: topic, socket, none\)$"):
+        make_backend("grpc")
+
+
+def test_no_gripper_succeeds_at_everything_and_says_it_did_nothing():
+    g = NullGripper()
+    assert g.close() == GripperResult(True, "no gripper configured: close ignored")
+    assert g.open() == GripperResult(True, "no gripper configured: open ignored")
+
+
+def test_topic_backend_results_say_what_was_commanded_or_why_publishing_failed():
+    g = TopicGripper(lambda v: None, closed_position_rad=0.7929, open_position_rad=0.0)
+    assert g.close() == GripperResult(True, "gripper close: commanded 0.7929 rad")
+    assert g.open() == GripperResult(True, "gripper open: commanded 0.0000 rad")
+    assert g.last_command_rad == 0.0
+
+    def broken(values):
+        raise RuntimeError("context shut down")
+
+    assert TopicGripper(broken).open() == GripperResult(False, "gripper open: publishing failed: context shut down")
+
+
+def test_topic_backend_starts_with_no_command_and_a_resend_does_not_raise():
+    calls = []
+
+    def flaky(values):
+        calls.append(values)
+        if len(calls) > 1:
+            raise RuntimeError("gone")
+
+    g = TopicGripper(flaky, resend_period_s=0.1)
+    assert g.last_command_rad is None
+    assert g.tick(0.0) is False
+    g.close()
+    assert g.tick(1.0) is False  # starts the period
+    assert g.tick(1.0) is False  # the same instant again is not a clock reset, and not due
+    assert g.tick(1.1) is False  # due, but publishing failed: reported as not sent, not raised
+    assert len(calls) == 2
+    assert g.tick(float("nan")) is False
+
+
+def test_a_close_command_is_more_than_half_way_to_closed():
+    closed = 0.8
+    assert is_close_command([0.41], closed) and not is_close_command([0.4], closed)
+    assert not is_close_command([], closed) and not is_close_command([float("nan")], closed)
+    assert is_close_command([0.5], 0.9) and not is_close_command([0.45], 0.9)
+
+
+def test_the_dwell_elapsed_is_the_time_within_tolerance_and_zero_outside():
+    m = monitor(dwell_s=1.0)
+    assert m.dwell_elapsed_s(5.0) == 0.0
+    m.update_errors(2.0, 0.0, 0.0)
+    assert m.dwell_elapsed_s(2.5) == 0.5
+    assert m.dwell_elapsed_s(1.0) == 0.0  # before it started: not negative
+    m.update_errors(2.6, 1.0, 0.0)  # outside
+    assert m.dwell_elapsed_s(3.0) == 0.0
+
+
+def test_rearm_allows_exactly_one_more_close():
+    m = monitor(dwell_s=0.0)
+    assert m.update_errors(0.0, 0.0, 0.0) is True and m.fired is True
+    m.rearm()
+    assert m.fired is False and not m.within
+    assert m.update_errors(0.1, 0.0, 0.0) is True
+    assert m.update_errors(0.2, 0.0, 0.0) is False
+
+
+def test_async_gripper_shutdown_disconnects_an_idle_backend_only():
+    class Backend:
+        name, blocking = "b", False
+
+        def __init__(self):
+            self.calls = []
+
+        def close(self):
+            self.calls.append("close")
+            return GripperResult(True, "closed", True)
+
+        def open(self):
+            return GripperResult(True, "opened")
+
+        def disconnect(self):
+            self.calls.append("disconnect")
+
+    idle = Backend()
+    AsyncGripper(idle).shutdown()
+    assert idle.calls == ["disconnect"]
+    busy = Backend()
+    g = AsyncGripper(busy)
+    g.request_close()  # ran inline; its result not yet polled: a command is still pending
+    g.shutdown()
+    assert busy.calls == ["close"]
+
+
+def test_async_gripper_activates_a_backend_that_can_and_reports_nothing_to_do_for_one_that_cannot():
+    class Activating:
+        name, blocking = "act", False
+
+        def __init__(self):
+            self.activated = 0
+
+        def close(self):
+            return GripperResult(True, "closed")
+
+        def open(self):
+            return GripperResult(True, "opened")
+
+        def activate(self):
+            self.activated += 1
+            return GripperResult(True, "activated")
+
+    backend = Activating()
+    g = AsyncGripper(backend)
+    g.request_activate()
+    assert g.poll() == GripperResult(True, "activated") and backend.activated == 1
+    g = AsyncGripper(NullGripper())
+    g.request_activate()
+    assert g.poll() == GripperResult(True, "gripper none: nothing to activate")
+    assert g.poll() is None and not g.busy
+
+
+def test_async_gripper_wait_returns_the_result_of_a_blocking_command():
+    class Slow:
+        name, blocking = "slow", True
+
+        def close(self):
+            time.sleep(0.05)
+            return GripperResult(True, "closed", True)
+
+        def open(self):
+            return GripperResult(True, "opened")
+
+    g = AsyncGripper(Slow())
+    assert g.wait(0.1) is None  # nothing pending
+    g.request_close()
+    assert g.busy and g.poll() is None
+    assert g.wait(0.001) is None  # still running
+    assert g.wait(5.0) == GripperResult(True, "closed", True)
+    assert not g.busy
+    g.shutdown()
