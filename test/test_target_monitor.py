@@ -163,3 +163,75 @@ def test_no_extrapolation_from_a_history_forgotten_by_a_reconfigure():
     age_stale, preds = _stale_time(mon, t_last)
     assert preds == []
     assert age_stale == pytest.approx(TIMEOUT_S, abs=0.003)
+
+
+def test_each_bad_setting_is_refused_with_the_values_it_names():
+    assert Extrapolation().problem() is None
+    assert Extrapolation(horizon_s=0.0, after_s=0.0, min_speed_m_s=0.0, max_speed_m_s=0.0,
+                         max_angular_speed_rad_s=0.0).problem() is None  # every bound may be zero
+    assert Extrapolation(min_speed_m_s=0.5, max_speed_m_s=0.5).problem() is None
+    assert Extrapolation(after_s=-0.01).problem() == (
+        "extrapolation horizon_s and after_s must be ≥ 0 s, got 0.0, -0.01")
+    assert Extrapolation(min_speed_m_s=-0.1).problem() == (
+        "extrapolation speeds must satisfy 0 ≤ min ≤ max m/s, got -0.1, 1.0")
+    assert Extrapolation(max_angular_speed_rad_s=-1.0).problem() == (
+        "extrapolation max_angular_speed_rad_s must be ≥ 0, got -1.0")
+    with pytest.raises(ValueError, match=r"got 0\.0, -0\.01"):
+        _monitor(Extrapolation(after_s=-0.01))
+    mon = _monitor()
+    with pytest.raises(ValueError, match="max_angular_speed_rad_s"):
+        mon.reconfigure(TrackerConfig(), TIMEOUT_S, Extrapolation(max_angular_speed_rad_s=-1.0))
+    assert mon.extrapolation == EXTRA  # a refused reconfigure changes nothing
+
+
+def test_the_plausible_speed_bounds_are_inclusive():
+    e = Extrapolation(horizon_s=0.3, min_speed_m_s=0.05, max_speed_m_s=1.0, max_angular_speed_rad_s=3.0)
+    z = np.zeros(3)
+    assert e.plausible(np.array([0.05, 0.0, 0.0]), z) and e.plausible(np.array([1.0, 0.0, 0.0]), z)
+    assert e.plausible(np.array([0.2, 0.0, 0.0]), np.array([0.0, 0.0, 3.0]))
+    assert Extrapolation(horizon_s=0.3, min_speed_m_s=0.0, max_angular_speed_rad_s=0.0).plausible(z, z)
+
+
+def test_a_second_vicon_source_is_a_fault_that_drops_every_pose_and_forgets_the_history():
+    mon = _monitor()
+    t = _feed(mon, np.array([0.2, 0.0, 0.0]), duration_s=0.2)
+    mon.source_fault = "2 publishers on /vicon/bottle: /a, /b"
+    dropped = mon.on_pose(t + DT, "map", t + DT, P0, Q_I)
+    assert not dropped.accepted and dropped.reason.value == "untrusted_source"
+    assert mon.tracker.dropped["untrusted_source"] == 1
+    mon.on_pose(t + DT, "map", t + DT, P0, Q_I)
+    assert mon.tracker.dropped["untrusted_source"] == 2
+    step = mon.step(t + DT)
+    assert step == (State.FAULT, True, None)  # it was tracking: publish a zero twist once
+    assert mon.step(t + 2 * DT) == (State.FAULT, False, None)
+    mon.source_fault = ""
+    assert mon.step(t + 3 * DT) == (State.WAITING_FOR_TARGET, False, None)
+    assert mon.predict(t + 3 * DT) is None and not mon.extrapolating  # nothing left to extrapolate from
+    assert mon.on_pose(t + 4 * DT, "map", t + 4 * DT, P0 + 0.5, Q_I).accepted  # accepted wherever it is now
+    assert mon.step(t + 4 * DT).state is State.TRACKING
+
+
+def test_stale_exactly_past_the_timeout_and_waiting_before_the_first_pose():
+    mon = _monitor(None)
+    assert mon.step(T0) == (State.WAITING_FOR_TARGET, False, None)
+    assert mon.on_pose(T0, "map", T0, P0, Q_I).accepted
+    assert mon.step(T0 + TIMEOUT_S - 1e-6) == (State.TRACKING, False, None)
+    assert mon.step(T0 + TIMEOUT_S + 1e-6) == (State.STALE_INPUT, True, None)
+    assert mon.step(T0 + TIMEOUT_S + 0.1) == (State.STALE_INPUT, False, None)
+
+
+def test_a_prediction_starts_just_after_after_s_and_ends_at_the_horizon():
+    mon = _monitor(Extrapolation(horizon_s=0.3, after_s=0.05))
+    t = _feed(mon, np.array([0.2, 0.0, 0.0]), duration_s=0.3)
+    assert mon.predict(t + 0.05) is None
+    pred = mon.predict(t + 0.05 + 1e-6)
+    assert pred is not None and pred.age_s == pytest.approx(0.05, abs=1e-5)
+    at_horizon = mon.predict(t + 0.3)
+    assert at_horizon is not None
+    np.testing.assert_allclose(at_horizon.p_grasp_base - mon._last.p_grasp_base, at_horizon.v_grasp_base * 0.3)
+    assert mon.predict(t + 0.3 + 1e-6) is None
+    assert mon.stale_after_s() == pytest.approx(TIMEOUT_S + 0.3)
+    step = mon.step(t + 0.1)
+    assert step.state is State.TRACKING and step.prediction is not None and mon.extrapolations == 1
+    mon.step(t + 0.2)
+    assert mon.extrapolations == 1  # one dropout, one count
