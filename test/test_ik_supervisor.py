@@ -683,3 +683,44 @@ def test_a_new_gripper_backend_shuts_the_old_one_down_and_takes_the_next_close(k
     assert old.calls == ["disconnect"] and new.calls == ["close"]
     arm.sup.shutdown()
     assert new.calls == ["close", "disconnect"]
+
+
+def test_link_clearance_settings_points_and_their_checks(kin):
+    from coupled_ds_ros.control.link_clearance import LinkClearance, LinkPoint
+
+    lc = LinkClearance(kin)
+    assert (lc.table_z_m, lc.clearance_m, lc.margin_m) == (0.0, 0.02, 0.03)
+    for margin in (0.0, -0.01):
+        with pytest.raises(ValueError, match=f"^link clearance margin_m must be > 0 m, got {margin}$"):
+            LinkClearance(kin, margin_m=margin)
+    # a point on a link the model lacks is skipped, the ones after it are kept; integer offsets are metres too
+    points = (LinkPoint("no_such_link", (0.0, 0.0, 0.0), 0.05), LinkPoint("wrist_1_link", (0, 0, 0), 0.045))
+    one = LinkClearance(kin, points=points)
+    assert one.points == 1
+    both = LinkClearance(kin, points=(LinkPoint("wrist_1_link", (0.0, 0.0, 0.0), 0.045),))
+    np.testing.assert_allclose(one.heights_m(Q0), both.heights_m(Q0))
+    assert LinkClearance(kin, points=points[:1]).points == 0
+
+
+def test_link_clearance_counts_the_points_it_limited_and_reports_the_lowest(kin):
+    from coupled_ds_ros.control.link_clearance import LinkClearance
+
+    lc = LinkClearance(kin, table_z_m=0.0, clearance_m=0.02, margin_m=0.03)
+    high = np.array([0.0, -1.55, 1.64, -1.67, -1.57, 0.0])
+    down = [0, -1, 0, 0, 0, 0]  # integers: a list as a caller might pass it
+    np.testing.assert_array_equal(lc.limit(high, down), down)
+    assert lc.limited_points == 0 and lc.lowest_m == pytest.approx(lc.heights_m(high).min())
+    # elbow housing and forearm both low, both driven down: two points limited, each to its own keep factor
+    q = np.array([-0.95, -3.28, 3.36, 2.29, 0.57, -3.68])
+    qdot = [-1, -1, 1, 0, 0, 0]
+    limited = lc.limit(q, qdot)
+    h = lc.heights_m(q)
+    assert lc.limited_points == 2 and lc.lowest_m == pytest.approx(h.min())
+    eps = 1e-6
+    rate_before = (lc.heights_m(q + eps * np.asarray(qdot, float)) - h) / eps
+    rate_after = (lc.heights_m(q + eps * limited) - h) / eps
+    keep = np.clip((h - 0.02) / 0.03, 0.0, 1.0)
+    descending = (h < 0.05) & (rate_before < 0)
+    assert np.all(rate_after[descending] >= keep[descending] * rate_before[descending] - 1e-3)
+    assert np.any(rate_after[descending] < -1e-3)  # slowed, not stopped: they are above the clearance
+    np.testing.assert_allclose(lc.limit(q.tolist(), qdot), limited)  # a list of positions works as well
