@@ -724,3 +724,90 @@ def test_link_clearance_counts_the_points_it_limited_and_reports_the_lowest(kin)
     assert np.all(rate_after[descending] >= keep[descending] * rate_before[descending] - 1e-3)
     assert np.any(rate_after[descending] < -1e-3)  # slowed, not stopped: they are above the clearance
     np.testing.assert_allclose(lc.limit(q.tolist(), qdot), limited)  # a list of positions works as well
+
+
+def test_a_new_arm_model_keeps_the_ik_limits_and_measures_the_tcp_with_the_new_model(kin):
+    arm = Arm(kin, resume_after_s=0.0, dls=DlsConfig(joint_speed_limit_rad_s=0.7))
+    arm.cycle(3)
+    longer = ArmKinematics.from_default(tcp_offset_xyz_m=(0.0, 0.0, 0.25))
+    arm.sup.set_kinematics(longer)
+    assert arm.sup.controller.config.joint_speed_limit_rad_s == 0.7
+    q = arm.q.copy()
+    arm.cycle()
+    np.testing.assert_allclose(arm.sup.ee_pose[0], longer.fk(q)[0], atol=1e-12)  # not the old TCP
+    assert np.linalg.norm(arm.sup.ee_pose[0] - kin.fk(q)[0]) > 0.05
+    arm.twist = 50 * TWIST
+    arm.cycle(300)
+    assert np.abs(arm.commands[-1]).max() == pytest.approx(0.7)
+
+
+def test_reconfigure_applies_new_limits_follow_timeout_and_link_clearance_without_a_jump(kin):
+    arm = Arm(kin, resume_after_s=0.0)
+    arm.twist = 50 * TWIST
+    arm.cycle(100)
+    sup = arm.sup
+    before = arm.commands[-1].copy()
+    assert sup.clearance is None
+    ws = Workspace(link_clearance_enabled=True)
+    new_dls = DlsConfig(joint_speed_limit_rad_s=1.0, joint_accel_limit_rad_s2=5.0)
+    sup.reconfigure(IkConfig(**{**vars(sup.config), "follow_timeout_s": 0.7}), new_dls, ws)
+    assert sup.follow.timeout_s == 0.7
+    assert sup.clearance is not None and sup.clearance.points == 9
+    assert sup.workspace is ws and sup.controller.config == new_dls
+    arm.cycle()
+    assert np.abs(arm.commands[-1] - before).max() <= 5.0 * DT * 1.0001  # continues from the last command
+    arm.cycle(300)
+    assert np.abs(arm.commands[-1]).max() == pytest.approx(1.0)
+    same = sup.controller
+    sup.reconfigure(sup.config, new_dls, ws)  # nothing changed: the limiter and the clearance stay
+    assert sup.controller is same
+    sup.reconfigure(sup.config, new_dls, Workspace())
+    assert sup.clearance is None
+
+
+def test_rearm_refuses_while_the_gripper_is_busy_and_says_where_it_came_from(kin):
+    import threading
+
+    release = threading.Event()
+
+    class Blocking(Gripper):
+        blocking = True  # runs on the worker thread; this one until the test releases it
+
+        def close(self):
+            release.wait(10.0)
+            return super().close()
+
+    arm = Arm(kin, gripper=Blocking(), resume_after_s=0.0)
+    converge_target(arm)
+    arm.run_until(lambda h: h[2] is State.GRASPING)
+    assert arm.sup.rearm() == (False, "gripper command still in progress; try again")
+    release.set()
+    for _ in range(10_000):  # the worker's result is polled by the next cycle after it is done
+        if arm.cycle()[2] is State.GRASPED:
+            break
+    assert arm.sup.state is State.GRASPED
+    ok, message = arm.sup.rearm()
+    assert ok and message == "re-armed from GRASPED: gripper opening, tracking resumes"
+    assert arm.sup.phase is None
+
+
+def test_rearm_restarts_the_count_of_missed_grasps(kin):
+    gripper = Gripper(detections=[False, False, False, False])
+    arm = Arm(kin, gripper=gripper, resume_after_s=0.0, max_grasp_attempts=2, missed_grasp_backoff_m=0.01)
+    converge_target(arm)
+    arm.run_until(lambda h: "missed grasp 1/2" in h[3])
+    assert arm.sup.grasp_attempts == 1
+    ok, _ = arm.sup.rearm()
+    assert ok and arm.sup.grasp_attempts == 0 and arm.sup.missed_grasps == 1
+    converge_target(arm)
+    arm.run_until(lambda h: "missed grasp 1/2" in h[3])  # the first of two attempts again, not a fault
+
+
+def test_a_failed_open_on_rearm_is_reported(kin):
+    class NoOpen(Gripper):
+        def open(self):
+            return SimpleNamespace(ok=False, message="gripper open: publishing failed", object_detected=None)
+
+    arm = Arm(kin, gripper=NoOpen(), resume_after_s=0.0)
+    assert arm.sup.rearm() == (False, "re-arm failed: gripper open: publishing failed (call ~/rearm to retry)")
+    assert arm.cycle()[2] is State.FAULT
