@@ -514,3 +514,36 @@ def test_async_gripper_wait_returns_the_result_of_a_blocking_command():
     assert g.wait(5.0) == GripperResult(True, "closed", True)
     assert not g.busy
     g.shutdown()
+
+
+def test_socket_results_name_the_command_and_an_open_reports_its_end():
+    with FakeUrcap(object_present=lambda: False, **FAST) as server:
+        g = socket_gripper(server, auto_activate=False)
+        activated = g.activate()  # activates even with auto_activate off: the caller asked for it
+        opened = g.open()
+        g.disconnect()
+    assert activated.ok and activated.message.startswith("gripper activate: activated in "), activated.message
+    assert opened == GripperResult(True, "gripper open: opened (OBJ 3) at POS 0/255 (requested 0, SPE 255, "
+                                         "FOR 150)", False)
+    assert "SET POS 0 SPE 255 FOR 150 GTO 1" in server.lines
+
+
+def test_socket_open_blocked_by_a_contact_is_a_failure_that_holds_an_object():
+    def blocked(line, reply):
+        return b"OBJ 1\n" if line == "GET OBJ" else reply
+
+    with FakeUrcap(tamper=blocked, **FAST) as server:
+        result = socket_gripper(server).open()
+    assert (result.ok, result.object_detected) == (False, True)
+    assert result.message.startswith("gripper open: activated in "), result.message
+    assert result.message.endswith("; opening blocked by a contact (OBJ 1) at POS 0/255 "
+                                   "(requested 0, SPE 255, FOR 150)")
+
+
+def test_a_motion_timeout_without_a_fault_register_has_no_suffix():
+    def no_flt(line, reply):
+        return b"nonsense\n" if line == "GET FLT" else reply
+
+    with FakeUrcap(tamper=no_flt, activation_s=0.0, move_duration_s=30.0) as server:
+        result = socket_gripper(server, motion_timeout_s=0.3).close()
+    assert not result.ok and result.message.endswith("waiting for the end of the motion (OBJ ≠ 0)"), result.message
