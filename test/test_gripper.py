@@ -547,3 +547,19 @@ def test_a_motion_timeout_without_a_fault_register_has_no_suffix():
     with FakeUrcap(tamper=no_flt, activation_s=0.0, move_duration_s=30.0) as server:
         result = socket_gripper(server, motion_timeout_s=0.3).close()
     assert not result.ok and result.message.endswith("waiting for the end of the motion (OBJ ≠ 0)"), result.message
+
+
+def test_a_repeated_timestamp_does_not_restart_the_dwell_but_an_earlier_one_does():
+    m = monitor(dwell_s=0.3)
+    assert feed(m, [0.0, 0.1, 0.1, 0.2]) == [False] * 4
+    assert m.update_errors(0.3, 0.0, 0.0) is True  # 0.3 s since 0.0: the repeated 0.1 changed nothing
+    m = monitor(dwell_s=0.3)
+    feed(m, [0.0, 0.2, 0.1])  # time went back at 0.1: the dwell starts there
+    assert m.update_errors(0.3, 0.0, 0.0) is False and m.update_errors(0.4, 0.0, 0.0) is True
+
+
+def test_errors_exactly_at_the_tolerances_are_within():
+    m = ConvergenceMonitor(position_tolerance_m=0.01, orientation_tolerance_rad=0.1, dwell_s=0.0)
+    assert m.update_errors(0.0, 0.01, 0.1) is True
+    m = ConvergenceMonitor(position_tolerance_m=0.01, orientation_tolerance_rad=0.1, dwell_s=0.0)
+    assert m.update_errors(0.0, 0.0100001, 0.0) is False and m.update_errors(0.0, 0.0, 0.1000001) is False
