@@ -26,6 +26,7 @@ import ast
 import configparser
 import datetime
 import importlib.metadata
+import json
 import os
 import re
 import shutil
@@ -126,10 +127,19 @@ def read_results() -> list[Mutant]:
     return mutants
 
 
-def fill_diff(mutant: Mutant) -> None:
-    out = mutmut(["show", mutant.name])
-    mutant.diff = "\n".join(line for line in out.stdout.splitlines() if not line.startswith("# "))
-    mutant.key = stable_key(mutant.module, mutant.function, mutant.diff)
+def fill_diffs(mutants: list[Mutant]) -> None:
+    """Each mutant's diff (mutmut's own ``show``, in one process for all of them) and its stable key."""
+    code = ("import json, sys; from mutmut.mutation.diff_apply import get_diff_for_mutant; "
+            "print(json.dumps({n: get_diff_for_mutant(n, path=p) for n, p in json.load(sys.stdin)}))")
+    names = [(m.name, m.module.replace(".", "/") + ".py") for m in mutants]
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, input=json.dumps(names), text=True,
+                         capture_output=True, check=False)
+    if out.returncode != 0:
+        raise SystemExit(f"reading the mutants' diffs failed:\n{out.stderr}")
+    diffs = json.loads(out.stdout)
+    for m in mutants:
+        m.diff = diffs[m.name]
+        m.key = stable_key(m.module, m.function, m.diff)
 
 
 def load_equivalent() -> dict[str, str]:
@@ -183,13 +193,13 @@ def write_report(out_path: Path, mutants: list[Mutant], runs: dict[str, float], 
         pkg = m.module.split(".")[1] if m.module.count(".") >= 1 else ""
         if pkg not in packages:
             continue
-        score = scores.setdefault(m.module, ModuleScore(m.module))
-        score.statuses[m.status] += 1
-        if m.status not in CAUGHT:
-            fill_diff(m)
+        scores.setdefault(m.module, ModuleScore(m.module)).statuses[m.status] += 1
+        if m.status not in (*CAUGHT, "not checked"):
             survivors.append(m)
-            if m.key in judged:
-                score.equivalent += 1
+    fill_diffs(survivors)
+    for m in survivors:
+        if m.key in judged:
+            scores[m.module].equivalent += 1
     settings = mutmut_settings()
     version = importlib.metadata.version("mutmut")
     commit = git("rev-parse", "--short", "HEAD")

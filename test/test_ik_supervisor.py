@@ -811,3 +811,62 @@ def test_a_failed_open_on_rearm_is_reported(kin):
     arm = Arm(kin, gripper=NoOpen(), resume_after_s=0.0)
     assert arm.sup.rearm() == (False, "re-arm failed: gripper open: publishing failed (call ~/rearm to retry)")
     assert arm.cycle()[2] is State.FAULT
+
+
+# ------------------------------------------------------------------ grasp phases, targets, workspace faces
+
+
+def test_the_lift_rises_at_the_lift_speed_and_reports_grasped_while_it_lifts(kin):
+    arm = Arm(kin, resume_after_s=0.0, post_grasp_lift_m=0.05, lift_speed_m_s=0.04, dls=fast_dls())
+    converge_target(arm)
+    arm.run_until(lambda h: h[2] is State.GRASPED and "lifting" in h[3])
+    arm.cycle(50)  # past the acceleration ramp
+    z0, t0 = arm.tcp()[0][2], arm.t
+    states = {arm.cycle()[2] for _ in range(100)}
+    assert states == {State.GRASPED}
+    assert (arm.tcp()[0][2] - z0) / (arm.t - t0) == pytest.approx(0.04, rel=0.02)
+
+
+def test_the_back_off_moves_at_the_back_off_speed_and_reports_tracking(kin):
+    gripper = Gripper(detections=[False])
+    arm = Arm(kin, gripper=gripper, resume_after_s=0.0, missed_grasp_backoff_m=0.05, backoff_speed_m_s=0.04,
+              dls=fast_dls())
+    converge_target(arm)
+    arm.run_until(lambda h: "missed grasp 1/3" in h[3])
+    arm.cycle(60)  # opening done, past the acceleration ramp
+    p0, t0 = arm.tcp()[0], arm.t
+    states = {arm.cycle()[2] for _ in range(100)}
+    assert states == {State.TRACKING}
+    assert np.linalg.norm(arm.tcp()[0] - p0) / (arm.t - t0) == pytest.approx(0.04, rel=0.02)
+
+
+def test_a_target_twist_exactly_at_the_limits_counts_as_at_rest(kin):
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=0.0, grasp_max_target_speed_m_s=0.25,
+              grasp_max_target_angular_speed_rad_s=0.5)
+    converge_target(arm)
+    arm.sup.on_target_twist(arm.t, np.array([0.25, 0.0, 0.0]), np.array([0.0, 0.0, 0.5]))  # exact in binary
+    assert arm.cycle()[2] is State.GRASPING  # the close is requested
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=0.0, grasp_max_target_speed_m_s=0.25,
+              grasp_max_target_angular_speed_rad_s=0.5)
+    converge_target(arm)
+    arm.sup.on_target_twist(arm.t, np.array([0.25, 0.0, 0.0]), np.array([0.0, 0.0, 0.5000001]))
+    assert arm.cycle()[2] is State.TRACKING
+
+
+def test_a_target_in_another_frame_or_not_a_pose_is_refused_with_the_reason_and_counted(kin):
+    sup = Arm(kin).sup
+    p, q = kin.fk(Q0)
+    assert sup.on_target(T0, "map", p, q) == "in frame 'map', expected 'base_link'"
+    assert sup.on_target(T0, FRAME, p, np.zeros(4)) == "zero_quaternion"
+    assert sup.rejected["target"] == 2
+    assert sup.input_ages_s(T0)["target"] == np.inf
+    assert sup.on_target(T0, FRAME, p, q) is None and sup.rejected["target"] == 2
+
+
+def test_a_grasp_pose_beyond_a_face_is_refused_with_the_face_and_the_distance_in_mm():
+    ws = Workspace()
+    assert ws.outside(np.array([0.5, 0.0, -0.7])) == "700 mm beyond the table face"
+    assert ws.outside(np.array([0.5, 0.0, 0.0])) is None  # on the table plane: still inside
+    assert ws.outside(np.array([0.9, 0.0, 0.3])) is None  # on the x_max face
+    assert ws.outside(np.array([0.5, 0.0, -0.7])) == Workspace(margin_m=0.2).outside(np.array([0.5, 0.0, -0.7]))
+    assert Workspace(enabled=False).outside(np.array([0.5, 0.0, -0.7])) is None
