@@ -25,11 +25,13 @@ import argparse
 import ast
 import configparser
 import datetime
+import hashlib
 import importlib.metadata
 import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -169,14 +171,19 @@ def not_mutated_functions(package: str) -> list[str]:
         source = path.read_text(encoding="utf-8")
         lines = source.splitlines()
         module = f"coupled_ds_ros.{package}.{path.stem}"
-        for node in ast.walk(ast.parse(source)):
+        tree = ast.parse(source)
+        scoped = [(node, "") for node in tree.body]
+        scoped += [(item, f"{node.name}.") for node in tree.body if isinstance(node, ast.ClassDef)
+                   for item in node.body]
+        for node, owner in scoped:
             if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
                 continue
             names = [ast.unparse(d) for d in node.decorator_list]
+            line = lines[node.lineno - 1]
             if names and names not in (["staticmethod"], ["classmethod"]):
-                found.append(f"`{module}.{node.name}` (@{', @'.join(names)})")
-            elif "pragma: no mutate block" in lines[node.lineno - 1]:
-                found.append(f"`{module}.{node.name}` (pragma: {lines[node.lineno - 1].split('block', 1)[1].strip()})")
+                found.append(f"`{module}.{owner}{node.name}` (@{', @'.join(names)})")
+            elif "pragma: no mutate block" in line:
+                found.append(f"`{module}.{owner}{node.name}` (pragma: {line.split('block', 1)[1].strip()})")
     return found
 
 
@@ -184,8 +191,8 @@ def git(*args: str) -> str:
     return subprocess.run(["git", *args], cwd=ROOT, text=True, capture_output=True, check=False).stdout.strip()
 
 
-def write_report(out_path: Path, mutants: list[Mutant], runs: dict[str, float], packages: list[str],
-                 commands: list[str]) -> tuple[dict[str, ModuleScore], list[Mutant]]:
+def write_report(out_path: Path, mutants: list[Mutant], runs: list[dict],
+                 packages: list[str]) -> tuple[dict[str, ModuleScore], list[Mutant]]:
     judged = load_equivalent()
     scores: dict[str, ModuleScore] = {}
     survivors = []
@@ -211,44 +218,53 @@ def write_report(out_path: Path, mutants: list[Mutant], runs: dict[str, float], 
         "equivalent are read from `test/mutation_equivalent.toml` (the judgement and its reason live there).",
         "",
         f"- Tool: mutmut {version} (pinned in requirements-dev.txt), one worker (`--max-children 1`), nice 15.",
-        f"- Code: commit {commit}{dirty}; run finished {datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC.",
-        "- Command(s), from the checkout root:",
-        "",
-        *[f"      {c}" for c in commands],
-        "",
+        f"- Report written {_now()} from the results in `mutants/` (code at commit {commit}{dirty}).",
         "- Tests run against each mutant (setup.cfg `[mutmut]`; mutmut runs, per mutant, the ones among these",
         "  that executed the mutated function in its clean run): "
-        + ", ".join(f"`{t}`" for t in settings.get("pytest_add_cli_args_test_selection", [])) + ".",
-        "- Caught = killed (a test failed) + timeout (the tests ran past mutmut's limit on the mutant).",
-        "  Score = caught / mutants; the last column leaves out the survivors judged equivalent.",
+        + ", ".join(f"`{t}`" for t in settings.get("pytest_add_cli_args_test_selection", [])) + "; "
+        + " ".join(f"`{a}`" for a in settings.get("pytest_add_cli_args", [])) + ".",
+        "- Caught = killed (a test failed) + timeout (the tests ran past mutmut's limit on the mutant). Score =",
+        "  caught / mutants checked; the last column also leaves out the survivors judged equivalent. A mutant",
+        "  is *not checked* when its run was stopped (at a deadline) before it came to it.",
+        "",
+        "Runs (from the checkout root; `mutants/mutation_runs.json`):",
         "",
     ]
+    for r in runs:
+        stop = "; **stopped at the deadline**" if r.get("stopped_at_deadline") else ""
+        changed = r.get("changed_files") or []
+        lines.append(f"- {r['package']}/, {r.get('mode', '')}{stop}: {r['started']} – {r.get('finished', '?')} "
+                     f"({r.get('minutes', '?')} min), code at {r['commit']}"
+                     + (f"; changed files: {', '.join(f'`{c}`' for c in changed)}" if changed else "") + ".")
+        lines.append(f"  `{r['command']}`")
+    if not runs:
+        lines.append("- none recorded")
+    lines.append("")
     for pkg in packages:
         rows = sorted((s for s in scores.values() if s.module.split(".")[1] == pkg), key=lambda s: s.module)
         lines += [f"## coupled_ds_ros/{pkg}/", ""]
-        if pkg not in runs and not rows:
+        if not rows:
             lines += ["Not run.", ""]
             continue
-        if pkg in runs:
-            lines += [f"`mutmut run` wall time: {runs[pkg] / 60:.1f} min.", ""]
-        lines += ["| module | mutants | killed | timeout | survived | no tests | other | score | equivalent | "
-                  "score without them |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        lines += ["| module | mutants | checked | killed | timeout | survived | no tests | other | score | "
+                  "equivalent | score without them |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         total = ModuleScore(f"coupled_ds_ros/{pkg}/ (all)")
         for s in [*rows, total]:
             if s is not total:
                 total.statuses.update(s.statuses)
                 total.equivalent += s.equivalent
             st = s.statuses
-            other = s.total - sum(st[k] for k in ("killed", "timeout", "survived", "no tests"))
-            real = s.total - s.equivalent
+            checked = s.total - st["not checked"]
+            other = checked - sum(st[k] for k in ("killed", "timeout", "survived", "no tests"))
+            real = checked - s.equivalent
             name = f"**{s.module}**" if s is total else f"`{s.module.split('.')[-1]}`"
-            lines.append(f"| {name} | {s.total} | {st['killed']} | {st['timeout']} | {st['survived']} | "
-                         f"{st['no tests']} | {other} | {s.caught}/{s.total} ({_pct(s.caught, s.total)}) | "
+            lines.append(f"| {name} | {s.total} | {checked} | {st['killed']} | {st['timeout']} | {st['survived']} | "
+                         f"{st['no tests']} | {other} | {s.caught}/{checked} ({_pct(s.caught, checked)}) | "
                          f"{s.equivalent} | {s.caught}/{real} ({_pct(s.caught, real)}) |")
         others = Counter()
         for s in rows:
             others.update({k: v for k, v in s.statuses.items() if k not in ("killed", "timeout", "survived",
-                                                                            "no tests")})
+                                                                            "no tests", "not checked")})
         if others:
             lines += ["", "Other: " + ", ".join(f"{v} {k}" for k, v in sorted(others.items())) + "."]
         lines.append("")
@@ -276,40 +292,110 @@ def _pct(a: int, b: int) -> str:
     return f"{100.0 * a / b:.1f} %" if b else "–"
 
 
+RUNS_FILE = ROOT / "mutants" / "mutation_runs.json"  # what each `mutmut run` of this script covered
+SNAPSHOT_FILE = ROOT / "mutants" / "checked_sources.json"  # source hashes the verdicts belong to
+
+
+def source_hashes(package: str) -> dict[str, str]:
+    return {str(p.relative_to(ROOT)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted((ROOT / "coupled_ds_ros" / package).rglob("*.py"))}
+
+
+def incremental_names(package: str, results: list[Mutant]) -> tuple[list[str], list[str]]:
+    """What a ``--keep`` run re-runs: every mutant of a file changed since its verdicts (its old mutants and
+    verdicts are deleted first), and in the other files every mutant not caught. (names, changed files)."""
+    old = json.loads(SNAPSHOT_FILE.read_text()) if SNAPSHOT_FILE.exists() else {}
+    changed = [path for path, digest in source_hashes(package).items() if old.get(path) != digest]
+    for path in changed:
+        for stale in (ROOT / "mutants" / path, ROOT / "mutants" / (path + ".meta")):
+            stale.unlink(missing_ok=True)
+    changed_modules = {path[:-3].replace("/", ".").removesuffix(".__init__") for path in changed}
+    names = [f"{module}.*" for module in sorted(changed_modules)]
+    names += [m.name for m in results if m.module.split(".")[1:2] == [package] and m.module not in changed_modules
+              and m.status not in CAUGHT]
+    return names, changed
+
+
+def run_package(package: str, names: list[str], deadline: datetime.datetime | None) -> dict:
+    """One ``mutmut run`` (one worker, nice 15); stopped at ``deadline`` (UTC) if given. What it covered."""
+    env = dict(os.environ)
+    env.pop(MODEL_ENV, None)
+    prefix = ""
+    if package == "control":  # core/ is not mutated in this run: the fit cannot change, fit it once
+        env[MODEL_ENV] = str(fit_default_model())
+        prefix = f"{MODEL_ENV}={Path(env[MODEL_ENV]).relative_to(ROOT)} "
+    shown = " ".join(f"'{n}'" for n in names[:3]) + (f" … ({len(names)} names)" if len(names) > 3 else "")
+    record = {"package": package, "command": f"{prefix}nice -n 15 python -m mutmut run --max-children 1 {shown}",
+              "commit": git("rev-parse", "--short", "HEAD"), "started": _now(), "stopped_at_deadline": False}
+    print("mutation:", record["command"], flush=True)
+    snapshot = json.loads(SNAPSHOT_FILE.read_text()) if SNAPSHOT_FILE.exists() else {}
+    snapshot.update(source_hashes(package))
+    (ROOT / "mutants").mkdir(exist_ok=True)
+    SNAPSHOT_FILE.write_text(json.dumps(snapshot, indent=1))
+    t0 = time.monotonic()
+    proc = subprocess.Popen([sys.executable, "-m", "mutmut", "run", "--max-children", "1", *names], cwd=ROOT,
+                            env=env, preexec_fn=lambda: os.nice(15))
+    while proc.poll() is None:
+        if deadline is not None and datetime.datetime.now(datetime.UTC) >= deadline:
+            record["stopped_at_deadline"] = True
+            proc.send_signal(signal.SIGINT)  # mutmut stops its worker; every verdict so far is saved
+            try:
+                proc.wait(60)
+            except subprocess.TimeoutExpired:
+                proc.terminate()
+                proc.wait(30)
+            break
+        time.sleep(1.0)
+    record["minutes"] = round((time.monotonic() - t0) / 60.0, 1)
+    record["finished"] = _now()
+    if proc.returncode not in (0, None) and not record["stopped_at_deadline"]:
+        raise SystemExit(f"mutmut run for {package}/ exited {proc.returncode}")
+    return record
+
+
+def _now() -> str:
+    return f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M} UTC"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", nargs="+", choices=PACKAGES, default=list(PACKAGES))
-    ap.add_argument("--keep", action="store_true", help="reuse mutants/ (incremental)")
+    ap.add_argument("--keep", action="store_true",
+                    help="reuse mutants/: re-run the changed files' mutants and every mutant not caught")
     ap.add_argument("--report-only", action="store_true", help="write the document from the results on disk")
+    ap.add_argument("--deadline", help="HH:MM (UTC, today): stop mutmut then and report what it checked")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "testing.md")
     args = ap.parse_args()
     try:
         importlib.metadata.version("mutmut")
     except importlib.metadata.PackageNotFoundError:
         raise SystemExit("mutmut is not installed: `make setup` installs requirements-dev.txt") from None
-    runs: dict[str, float] = {}
-    commands = []
+    deadline = None
+    if args.deadline:
+        hh, mm = (int(x) for x in args.deadline.split(":"))
+        deadline = datetime.datetime.now(datetime.UTC).replace(hour=hh, minute=mm, second=0, microsecond=0)
     if not args.report_only:
         if not args.keep:
             shutil.rmtree(ROOT / "mutants", ignore_errors=True)
+        runs = json.loads(RUNS_FILE.read_text()) if args.keep and RUNS_FILE.exists() else []
         for pkg in args.only:
-            cmd = ["run", "--max-children", "1", f"coupled_ds_ros.{pkg}.*"]
-            env = dict(os.environ)
-            env.pop(MODEL_ENV, None)
-            prefix = ""
-            if pkg == "control":  # core/ is not mutated in this run: the fit cannot change, fit it once
-                env[MODEL_ENV] = str(fit_default_model())
-                prefix = f"{MODEL_ENV}={Path(env[MODEL_ENV]).relative_to(ROOT)} "
-            commands.append(f"{prefix}nice -n 15 python -m mutmut " + " ".join(cmd[:-1]) + f" '{cmd[-1]}'")
-            print("mutation:", commands[-1], flush=True)
-            t0 = time.monotonic()
-            done = mutmut(cmd, nice=True, capture=False, env=env)
-            runs[pkg] = time.monotonic() - t0
-            if done.returncode != 0:
-                raise SystemExit(f"mutmut run for {pkg}/ exited {done.returncode}")
-    else:
-        commands.append("(results on disk from an earlier `mutmut run`)")
-    scores, survivors = write_report(args.out, read_results(), runs, args.only, commands)
+            if args.keep and SNAPSHOT_FILE.exists():
+                names, changed = incremental_names(pkg, read_results())
+                mode = (f"incremental: the mutants of {len(changed)} changed file(s) and every mutant not caught "
+                        "before; caught verdicts of unchanged files kept")
+            else:
+                names, changed, mode = [f"coupled_ds_ros.{pkg}.*"], [], "every mutant"
+            if not names:
+                continue
+            record = run_package(pkg, names, deadline)
+            record["mode"], record["changed_files"] = mode, changed
+            runs.append(record)
+            (ROOT / "mutants").mkdir(exist_ok=True)
+            RUNS_FILE.write_text(json.dumps(runs, indent=1))
+            if record["stopped_at_deadline"]:
+                break
+    runs = json.loads(RUNS_FILE.read_text()) if RUNS_FILE.exists() else []
+    scores, survivors = write_report(args.out, read_results(), runs, args.only)
     for pkg in args.only:
         rows = [s for s in scores.values() if s.module.split(".")[1] == pkg]
         caught, total = sum(s.caught for s in rows), sum(s.total for s in rows)
