@@ -780,6 +780,7 @@ def test_rearm_refuses_while_the_gripper_is_busy_and_says_where_it_came_from(kin
     arm = Arm(kin, gripper=Blocking(), resume_after_s=0.0)
     converge_target(arm)
     arm.run_until(lambda h: h[2] is State.GRASPING)
+    assert arm.cycle()[2:] == (State.GRASPING, "closing the gripper")  # the close still in flight
     assert arm.sup.rearm() == (False, "gripper command still in progress; try again")
     release.set()
     for _ in range(10_000):  # the worker's result is polled by the next cycle after it is done
@@ -870,3 +871,37 @@ def test_a_grasp_pose_beyond_a_face_is_refused_with_the_face_and_the_distance_in
     assert ws.outside(np.array([0.9, 0.0, 0.3])) is None  # on the x_max face
     assert ws.outside(np.array([0.5, 0.0, -0.7])) == Workspace(margin_m=0.2).outside(np.array([0.5, 0.0, -0.7]))
     assert Workspace(enabled=False).outside(np.array([0.5, 0.0, -0.7])) is None
+
+
+def test_link_heights_are_above_the_table_plane_and_integer_joint_positions_work(kin):
+    from coupled_ds_ros.control.link_clearance import LinkClearance, LinkPoint
+
+    fresh = LinkClearance(kin)
+    assert fresh.limited_points == 0 and fresh.lowest_m == np.inf  # before the first call
+    q_int = [-1, -3, 3, 2, 0, -4]
+    on_floor, raised = LinkClearance(kin, table_z_m=0.0), LinkClearance(kin, table_z_m=0.12)
+    np.testing.assert_allclose(raised.heights_m(q_int), on_floor.heights_m(np.array(q_int, float)) - 0.12)
+    down = [0.0, -0.5, 0.0, 0.0, 0.0, 0.0]
+    limited = raised.limit(q_int, down)
+    assert raised.limited_points >= 1
+    np.testing.assert_allclose(limited, raised.limit(np.array(q_int, float), down))
+    # one point only, and it is low: its downward motion is scaled
+    elbow = LinkClearance(kin, points=(LinkPoint("upper_arm_link", (-0.425, 0.0, 0.04), 0.06),))
+    assert elbow.points == 1 and elbow.heights_m(Q_FOLDED)[0] < 0.05
+    assert not np.allclose(elbow.limit(Q_FOLDED, down), down) and elbow.limited_points == 1
+
+
+def test_every_phase_says_what_it_is_doing(kin):
+    arm = Arm(kin, gripper=Gripper(detections=[None]), resume_after_s=0.0, post_grasp_lift_m=0.02,
+              gripper_settle_s=0.1)
+    converge_target(arm)
+    entry = arm.run_until(lambda h: h[2] is State.GRASPING)
+    assert entry[3] == "closing the gripper"
+    assert arm.cycle()[3] == "waiting for the fingers to close (no feedback from the gripper)"
+    entry = arm.run_until(lambda h: "lifted" in h[3])
+    assert entry[3] == "grasped and lifted 20 mm"
+    gripper = Gripper(detections=[False])
+    arm = Arm(kin, gripper=gripper, resume_after_s=0.0, missed_grasp_backoff_m=0.03)
+    converge_target(arm)
+    assert arm.run_until(lambda h: "missed" in h[3])[3] == "missed grasp 1/3: opening, then backing off"
+    assert arm.run_until(lambda h: "backed off" in h[3])[3] == "backed off 30 mm: approaching again"
