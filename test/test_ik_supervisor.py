@@ -905,3 +905,52 @@ def test_every_phase_says_what_it_is_doing(kin):
     converge_target(arm)
     assert arm.run_until(lambda h: "missed" in h[3])[3] == "missed grasp 1/3: opening, then backing off"
     assert arm.run_until(lambda h: "backed off" in h[3])[3] == "backed off 30 mm: approaching again"
+
+
+# ------------------------------------------------------------------ the one input policy (control/inputs.py)
+
+
+def test_twist_checks_refuse_non_finite_and_absurd_twists_and_accept_the_limits():
+    from coupled_ds_ros.control.inputs import check_twist
+
+    assert check_twist(np.array([np.nan, 0, 0, 0, 0, 0.0]), 3.0, 8.0) == "non-finite"
+    assert check_twist(np.array([0, 0, 0, 0, 0, np.inf]), 3.0, 8.0) == "non-finite"
+    assert check_twist(np.array([3.0, 0, 0, 0, 0, 8.0]), 3.0, 8.0) is None  # at the limits
+    assert check_twist(np.array([0, 3.5, 0, 0, 0, 0.0]), 3.0, 8.0) == (
+        "absurd (3.5 m/s, 0 rad/s; limits 3 m/s, 8 rad/s)")
+    assert check_twist(np.array([0, 0, 0, 0, 8.5, 0.0]), 3.0, 8.0) == (
+        "absurd (0 m/s, 8.5 rad/s; limits 3 m/s, 8 rad/s)")
+    assert check_twist(np.array([1.2, 1.6, 0, 0, 6.0, 8.0]), 3.0, 8.0) == (  # norms: 2 m/s, 10 rad/s
+        "absurd (2 m/s, 10 rad/s; limits 3 m/s, 8 rad/s)")
+
+
+def test_frame_and_stamp_checks_phrase_the_reason():
+    from coupled_ds_ros.control.inputs import check_frame, check_stamp
+
+    assert check_frame("base_link", "base_link") is None
+    assert check_frame("", "base_link") == "no frame_id (expected 'base_link')"
+    assert check_frame("map", "base_link") == "in frame 'map', expected 'base_link'"
+    assert check_stamp(100.0, 100.2, 0.5) is None
+    assert check_stamp(0.0, 100.0, 0.5) == "unstamped (header stamp 0)"
+    assert check_stamp(0.0, 100.0, 0.5, allow_unstamped=True) is None
+    assert check_stamp(101.0, 100.0, 0.5) == "stamp 1.000 s in the future (limit 0.5 s)"
+    assert check_stamp(98.75, 100.0, 0.5) == "stamp 1.250 s old (limit 0.5 s)"
+
+
+def test_an_input_is_fresh_up_to_and_including_its_timeout():
+    from coupled_ds_ros.control.inputs import is_fresh
+
+    assert not is_fresh(None, 0.0, 1.0)
+    assert is_fresh(10.0, 10.5, 0.5) and is_fresh(10.0, 10.5 + 5e-10, 0.5)  # within a nanosecond of it
+    assert not is_fresh(10.0, 10.5 + 2e-9, 0.5)
+    assert is_fresh(10.0, 9.0, 0.5)  # received "later" than now: a clock that went back is not stale
+
+
+def test_pose_checks_use_the_package_tolerance_and_normalise():
+    from coupled_ds_ros.control.inputs import QUAT_NORM_TOLERANCE, check_pose
+
+    assert QUAT_NORM_TOLERANCE == 0.05
+    ok = check_pose(np.array([0.1, 0.2, 0.3]), np.array([1.04, 0.0, 0.0, 0.0]))
+    assert ok.ok and np.allclose(ok.q, [1.0, 0.0, 0.0, 0.0])
+    assert not check_pose(np.array([0.1, 0.2, 0.3]), np.array([1.06, 0.0, 0.0, 0.0])).ok
+    assert check_pose(np.array([0.1, 0.2, 0.3]), np.array([1.06, 0.0, 0.0, 0.0]), unit_tolerance=0.1).ok

@@ -85,3 +85,69 @@ def test_the_age_of_the_joint_states_is_the_oldest_joint_and_every_rejection_is_
     assert m.update(2.0, names, [np.nan] * 6, 2.0) is not None
     assert m.update(2.0, names[:1] * 2, [0.0, 0.0], 2.0) is not None
     assert m.rejected == 2
+
+
+def test_joint_state_refusals_say_why_and_forget_the_arm():
+    m = JointStateMerger(UR_JOINT_NAMES)
+    names = list(UR_JOINT_NAMES)
+    assert m.update(0.0, names, Q0.tolist(), 0.0) is None and m.complete
+    dup = ["shoulder_pan_joint", "shoulder_pan_joint", *names[2:]]
+    assert m.update(0.1, dup, Q0.tolist(), 0.1) == f"duplicate joint names in {dup}"
+    assert not m.complete  # a refusal forgets every position
+    assert m.update(0.2, names, Q0[:5].tolist(), 0.2) == "6 names but 5 positions"
+    bad = Q0.copy()
+    bad[[1, 4]] = [np.nan, np.inf]
+    assert m.update(0.3, names, bad.tolist(), 0.3) == "non-finite position for ['shoulder_lift_joint', 'wrist_2_joint']"
+    assert m.rejected == 3
+    assert m.update(0.4, names, Q0.tolist(), 0.4) is None
+    assert m.update(0.5, names, (Q0 + 1.0).tolist(), 0.5) == (  # 2π rad/s × 0.1 s + 0.02 rad allowed
+        "positions jumped 1.000 rad in 100 ms: a second source on the topic (joint_state_publisher, a bag)?")
+
+
+def test_a_jump_is_judged_on_the_stamps_when_both_have_one_else_on_receipt():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES, max_speed_rad_s=1.0, jump_slack_rad=0.0)
+    m.update(10.0, names, Q0.tolist(), 5.0)
+    # received 1 ms later (a burst behind a busy executor) but stamped 0.3 s later: 0.25 rad is possible
+    assert m.update(10.001, names, (Q0 + 0.25).tolist(), 5.3) is None
+    m = JointStateMerger(UR_JOINT_NAMES, max_speed_rad_s=1.0, jump_slack_rad=0.0)
+    m.update(10.0, names, Q0.tolist(), 0.0)  # unstamped: by receipt
+    assert m.update(10.3, names, (Q0 + 0.25).tolist(), 0.0) is None
+    assert m.update(10.4, names, (Q0 + 0.5).tolist(), 0.0) is not None  # 0.25 rad in 0.1 s at 1 rad/s
+    m = JointStateMerger(UR_JOINT_NAMES, max_speed_rad_s=1.0, jump_slack_rad=0.1)
+    m.update(10.0, names, Q0.tolist(), 10.0)
+    assert m.update(10.0, names, (Q0 + 0.09).tolist(), 10.0) is None  # within the slack, even at dt = 0
+
+
+def test_a_frozen_stream_keeps_its_positions_but_not_its_age_and_other_joints_are_ignored():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES)
+    m.update(1.0, names, Q0.tolist(), 1.0)
+    version = m.version
+    assert m.update(1.5, names, (Q0 + 0.01).tolist(), 1.0) is None  # the same stamp again
+    assert m.repeated == 1 and m.version == version
+    np.testing.assert_allclose(m.q_rad, Q0 + 0.01)
+    assert m.age_s(1.5) == 0.5 and not m.fresh(1.5, 0.1) and m.fresh(1.5, 0.5)
+    assert m.update(1.6, ["finger_joint"], [0.3], 1.6) is None
+    assert m.ignored == 1 and m.version == version
+
+
+def test_the_joint_velocity_is_the_position_change_over_the_stamp_interval():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES)
+    m.update(1.0, names, Q0.tolist(), 2.0)
+    np.testing.assert_array_equal(m.velocity_rad_s, np.zeros(6))
+    m.update(1.001, names, (Q0 + 0.004).tolist(), 2.004)  # 4 ms apart by the stamps, 1 ms by receipt
+    np.testing.assert_allclose(m.velocity_rad_s, np.full(6, 1.0))
+    m.update(1.002, names, (Q0 + 0.005).tolist(), 0.0)  # unstamped: by receipt
+    np.testing.assert_allclose(m.velocity_rad_s, np.full(6, 1.0))
+    m.reset()
+    np.testing.assert_array_equal(m.velocity_rad_s, np.zeros(6))
+    assert not m.complete and np.all(np.isnan(m.q_rad))
+
+
+def test_many_changing_name_lists_do_not_grow_the_cache_without_bound():
+    m = JointStateMerger(UR_JOINT_NAMES)
+    for i in range(100):
+        assert m.update(0.0, [f"extra_{i}"], [0.0], 0.0) is None
+    assert m.ignored == 100 and len(m._index_cache) <= 33
