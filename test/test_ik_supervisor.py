@@ -954,3 +954,71 @@ def test_pose_checks_use_the_package_tolerance_and_normalise():
     assert ok.ok and np.allclose(ok.q, [1.0, 0.0, 0.0, 0.0])
     assert not check_pose(np.array([0.1, 0.2, 0.3]), np.array([1.06, 0.0, 0.0, 0.0])).ok
     assert check_pose(np.array([0.1, 0.2, 0.3]), np.array([1.06, 0.0, 0.0, 0.0]), unit_tolerance=0.1).ok
+
+
+def test_the_follow_monitor_judges_the_filtered_ratio_only_for_commands_worth_judging():
+    from coupled_ds_ros.control.follow_monitor import FollowMonitor
+
+    f = FollowMonitor(timeout_s=0.1, min_command_rad_s=0.05, stalled_ratio=0.1, filter_s=0.0)
+    cmd = np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert (f.timeout_s, f.min_command_rad_s, f.stalled_ratio, f.filter_s) == (0.1, 0.05, 0.1, 0.0)
+    assert f.update(0.0, cmd, 0.5 * cmd) and f.ratio == pytest.approx(0.5)
+    assert f.update(0.01, cmd, np.zeros(6)) and f.ratio == 0.0  # stalled since 0.01 (no filter: at once)
+    assert f.update(0.1, cmd, 0.09 * cmd)  # still stalled, 0.09 s
+    assert not f.update(0.11, cmd, 0.09 * cmd)  # 0.1 s: not following
+    assert f.update(0.12, cmd, 0.1 * cmd)  # at the ratio: following again
+    assert f.update(0.2, 0.04 * cmd / 0.2, np.zeros(6)) and f.ratio == 1.0  # below min_command: not judged
+    f.reset()
+    assert f.ratio == 1.0
+    slow = FollowMonitor()
+    assert (slow.timeout_s, slow.min_command_rad_s, slow.stalled_ratio, slow.filter_s) == (0.3, 0.05, 0.1, 0.03)
+
+
+def test_the_follow_monitor_low_passes_command_and_measurement_alike():
+    from coupled_ds_ros.control.follow_monitor import FollowMonitor
+
+    f = FollowMonitor(filter_s=0.03)
+    cmd = np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
+    f.update(0.0, cmd, cmd)
+    f.update(0.03, np.zeros(6), np.zeros(6))  # one time constant: 1 − 1/e of the way to zero
+    assert f._cmd[0] == pytest.approx(0.2 / np.e) and f._meas[0] == pytest.approx(0.2 / np.e)
+    assert f.ratio == pytest.approx(1.0)
+    f.update(0.03, cmd, cmd)  # no time passed: no change
+    assert f._cmd[0] == pytest.approx(0.2 / np.e)
+    g = FollowMonitor()
+    g.update(0.0, np.array([np.nan, 0, 0, 0, 0, 0.0]), np.zeros(6))
+    assert g.ratio == 1.0  # a non-finite command is not judged
+
+
+def test_the_workspace_guard_scales_the_outward_velocity_over_the_margin_only():
+    ws = Workspace(margin_m=0.05)
+    v = np.array([0.0, 0.0, -0.1])
+    p = np.array([0.5, 0.0, 0.02])  # 2 cm above the table: keep 2/5 of the downward part
+    limited, hit = ws.limit(p, v)
+    np.testing.assert_allclose(limited, [0.0, 0.0, -0.04], atol=1e-12)
+    assert hit
+    free, hit = ws.limit(np.array([0.5, 0.0, 0.05]), v)  # at the margin: untouched
+    np.testing.assert_array_equal(free, v)
+    assert not hit
+    past, hit = ws.limit(np.array([0.5, 0.0, -0.01]), np.array([0.1, 0.0, -0.1]))  # past the face: zero out
+    np.testing.assert_allclose(past, [0.1, 0.0, 0.0], atol=1e-12)
+    assert hit
+    v_int = [0, 0, -1]  # integers in: floats out
+    assert ws.limit(p, v_int)[0][2] == pytest.approx(-0.4)
+    off = Workspace(enabled=False)
+    same, hit = off.limit(p, v)
+    assert same is v and not hit
+
+
+def test_bad_workspaces_are_refused_naming_the_problem():
+    with pytest.raises(ValueError, match="empty workspace box"):
+        Workspace(x_min_m=0.5, x_max_m=0.5)
+    with pytest.raises(ValueError, match="empty workspace box"):
+        Workspace(table_z_m=1.2, z_max_m=1.2)
+    with pytest.raises(ValueError, match="reach_m, margin_m and link_margin_m must be > 0"):
+        Workspace(margin_m=0.0)
+    with pytest.raises(ValueError, match="reach_m, margin_m and link_margin_m must be > 0"):
+        Workspace(link_margin_m=0.0)
+    with pytest.raises(ValueError, match=r"base_radius_m must be in \[0, reach_m\), got 1.0 m"):
+        Workspace(base_radius_m=1.0)
+    assert Workspace(base_radius_m=0.0).outside(np.array([0.0, 0.0, 0.5])) is None
