@@ -248,3 +248,85 @@ def test_every_held_output_is_a_six_vector_of_zeros(ctrl):
     out = ctrl.step(0.0)
     assert out.twist_base.shape == (6,) and not np.any(out.twist_base)
     assert out.reason == "no target received yet"
+
+
+def _carried_then_put_down(c, hold_s=0.3):
+    """A target carried at 0.1 m/s for one tick, then at rest for the hold: returns the time after the hold."""
+    feed(c, 0.0, P_G, Q_G, v_G=np.array([0.1, 0.0, 0.0]), w_G=np.zeros(3))
+    c.step(0.0)
+    t = 0.0
+    while t < hold_s + 2 * DT:
+        t = round(t + DT, 9)
+        feed(c, t, P_G, Q_G, v_G=np.zeros(3), w_G=np.zeros(3))
+        c.step(t)
+    return t
+
+
+def test_the_standoff_shrinks_at_its_rate_per_second_and_a_long_gap_counts_as_one_tenth_of_a_second(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_m=0.05, standoff_speed_m_s=0.03, standoff_hold_s=0.3,
+                                          standoff_rate_m_s=0.05))
+    t = _carried_then_put_down(c)
+    s0 = c.standoff_now_m
+    assert 0.0 < s0 < 0.05
+    for _ in range(50):  # 0.1 s of ticks: 5 mm less
+        t = round(t + DT, 9)
+        feed(c, t, P_G, Q_G, v_G=np.zeros(3), w_G=np.zeros(3))
+        c.step(t)
+    assert s0 - c.standoff_now_m == pytest.approx(0.005, abs=1e-9)
+    s1 = c.standoff_now_m
+    t += 0.5  # a stalled loop: half a second without a tick
+    feed(c, t, P_G, Q_G, v_G=np.zeros(3), w_G=np.zeros(3))
+    c.step(t)
+    assert s1 - c.standoff_now_m == pytest.approx(0.05 * 0.1, abs=1e-9)
+
+
+def test_a_stale_target_twist_does_not_hold_the_standoff(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_m=0.05, standoff_speed_m_s=0.03, target_timeout_s=0.25))
+    feed(c, 0.0, P_G, Q_G, v_G=np.array([0.5, 0.0, 0.0]), w_G=np.zeros(3))  # a fast twist, then none
+    c.step(0.0)
+    assert c.standoff_now_m == 0.05
+    t = 0.0
+    while t < 2.0:
+        t = round(t + DT, 9)
+        feed(c, t, P_G, Q_G)  # the pose stays put; the twist of t = 0 goes stale after 0.25 s
+        c.step(t)
+    assert c.standoff_now_m == 0.0  # rested, so shrunk (at 0.05 m/s after the 0.3 s hold)
+
+
+def test_the_window_speed_needs_two_samples_and_is_the_distance_over_the_window(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_hold_s=0.3))
+    assert c.target_window_speed_m_s() == (0.0, 0.0)
+    c.on_target(1.0, "base_link", P_G, Q_G)
+    assert c.target_window_speed_m_s() == (0.0, 0.0)
+    c.on_target(1.1, "base_link", P_G + np.array([0.006, 0.0, 0.0]), Q_G)
+    speed, span = c.target_window_speed_m_s()
+    assert speed == pytest.approx(0.006 / 0.3) and span == pytest.approx(0.1)
+    short = DsController(default_ds, DsConfig(standoff_hold_s=0.02))  # the window is at least 0.1 s
+    short.on_target(1.0, "base_link", P_G, Q_G)
+    short.on_target(1.05, "base_link", P_G + np.array([0.006, 0.0, 0.0]), Q_G)
+    assert short.target_window_speed_m_s()[0] == pytest.approx(0.006 / 0.1)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_exactly_at_the_grasp_pose_is_converged_even_with_zero_tolerances(default_ds, compiled):
+    c = DsController(default_ds, DsConfig(converged_position_m=0.0, converged_orientation_rad=0.0, standoff_m=0.0))
+    c.compiled = compiled
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    feed(c, 0.0, P_G, q, p_G=P_G, q_G=q)
+    assert c.step(0.0).state is State.CONVERGED
+
+
+def test_a_checked_target_twist_that_is_not_finite_is_refused_and_counted(ctrl):
+    assert ctrl.on_target_twist(0.0, "", np.array([np.nan, 0, 0]), np.zeros(3), checked=True) == "non-finite"
+    assert ctrl.on_target_twist(0.0, "", np.zeros(3), np.array([0, 0, np.inf]), checked=True) == "non-finite"
+    assert ctrl.rejected["target_twist"] == 2
+    assert ctrl.input_ages_s(0.0)["target_twist"] == np.inf
+    assert ctrl.on_target_twist(0.5, "", np.array([0.1, 0, 0]), np.zeros(3), checked=True) is None
+    assert ctrl.input_ages_s(1.0)["target_twist"] == 0.5
+
+
+def test_a_measured_pose_whose_squares_overflow_is_refused_as_non_finite(ctrl):
+    huge = np.array([1e154, 0.0, 0.0])  # each square is finite, their sum is not
+    assert ctrl.on_measured_ee_pose(0.0, huge, np.array([1e154, 0.0, 0.0, 0.0])) == "non-finite"
+    assert ctrl.on_target(0.0, "", huge, np.array([1e154, 0.0, 0.0, 0.0]), checked=True) == "non-finite"
+    assert ctrl.on_target_twist(0.0, "", huge, np.array([1e154, 0.0, 0.0]), checked=True) == "non-finite"
