@@ -597,3 +597,123 @@ def test_tracker_reset_accepts_next_pose_anywhere_even_with_an_older_stamp():
     _recv(tr, 0.4, P_OK)
     tr.reset()  # e.g. the input went stale; a bridge restarted with a clock slightly behind
     assert _recv(tr, 0.5, P_OK + _v(2.0, 0, 0), stamp=T0 + 0.1).accepted
+
+
+# ------------------------------------------------------------------ settings, edges and counters
+
+
+def test_the_gate_and_estimator_defaults_are_the_tracker_defaults():
+    gate, est, cfg = OutlierGate(), TwistEstimator(), TrackerConfig()
+    assert (gate.max_speed_mps, gate.max_angular_speed_radps, gate.slack_m, gate.slack_rad,
+            gate.reacquire_samples) == (cfg.max_linear_speed_mps, cfg.max_angular_speed_radps,
+                                        cfg.outlier_slack_m, cfg.outlier_slack_rad, cfg.reacquire_samples)
+    assert (gate.max_speed_mps, gate.max_angular_speed_radps, gate.slack_m, gate.slack_rad,
+            gate.reacquire_samples) == (3.0, 12.0, 0.02, 0.1, 10)
+    assert (est.cutoff_hz, est.reset_gap_s) == (5.0, 0.5) == (cfg.twist_cutoff_hz, cfg.reset_gap_s)
+    tracker = TargetTracker(TrackerConfig(reset_gap_s=0.25, twist_cutoff_hz=2.0))
+    assert (tracker.estimator.cutoff_hz, tracker.estimator.reset_gap_s) == (2.0, 0.25)
+
+
+def test_two_reacquire_samples_are_allowed_and_the_refusals_say_why():
+    assert OutlierGate(reacquire_samples=2).reacquire_samples == 2
+    with pytest.raises(ValueError, match=r"^reacquire_samples must be ≥ 2 \(1 would accept every jump\)$"):
+        OutlierGate(reacquire_samples=1)
+    assert TwistEstimator(cutoff_hz=0.5).cutoff_hz == 0.5
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError, match=r"^cutoff_hz must be > 0$"):
+            TwistEstimator(cutoff_hz=bad)
+
+
+def test_the_gate_limits_are_inclusive_and_a_reset_forgets_the_reference():
+    gate = OutlierGate(max_speed_mps=2.0, max_angular_speed_radps=4.0, slack_m=0.0, slack_rad=0.0,
+                       reacquire_samples=3)
+    assert gate.would_accept(0.0, P_OK + _v(9.0, 0.0, 0.0), Q_I)  # no reference yet: anything
+    gate.check(0.0, P_OK, Q_I)
+    assert gate.would_accept(0.25, P_OK + _v(0.5, 0.0, 0.0), Q_I)  # exactly 2 m/s
+    assert not gate.would_accept(0.25, P_OK + _v(0.5001, 0.0, 0.0), Q_I)
+    half_turn = quat.exp(0.5 * np.array([0.0, 0.0, 1.0]))  # 1 rad
+    assert gate.would_accept(0.25, P_OK, half_turn)  # exactly 4 rad/s
+    assert not gate.would_accept(0.2499, P_OK, half_turn)
+    gate.reset()
+    assert gate.check(0.3, P_OK + _v(9.0, 0.0, 0.0), Q_I) is GateDecision.ACCEPTED
+
+
+def test_a_new_pose_is_reacquired_after_exactly_reacquire_samples_even_after_a_reset():
+    gate = OutlierGate(max_speed_mps=1.0, slack_m=0.0, reacquire_samples=3)
+    far = P_OK + _v(1.0, 0.0, 0.0)
+    for _ in range(2):
+        gate.check(0.0, P_OK, Q_I)
+        decisions = [gate.check(0.001 * k, far, Q_I) for k in (1, 2, 3)]
+        assert decisions == [GateDecision.REJECTED, GateDecision.REJECTED, GateDecision.REACQUIRED]
+        gate.reset()
+    gate.check(0.0, P_OK, Q_I)
+    gate.check(0.001, far, Q_I)  # one sample toward a new place, then the old place again
+    assert gate.check(0.002, P_OK, Q_I) is GateDecision.ACCEPTED
+    assert [gate.check(0.001 * k, far, Q_I) for k in (3, 4, 5)][-1] is GateDecision.REACQUIRED  # counted anew
+
+
+def test_the_estimator_restarts_after_a_gap_longer_than_reset_gap_s_only():
+    for gap_s, restarted in ((0.5, False), (0.515625, True)):  # times in 1/64 s: exact in binary
+        est = TwistEstimator(cutoff_hz=5.0, reset_gap_s=0.5)
+        v = np.array([0.2, 0.0, 0.0])
+        for k in range(64):
+            est.update(k / 64, v * (k / 64), Q_I)
+        t = 63 / 64 + gap_s
+        est.update(t, v * t, Q_I)
+        assert bool(np.linalg.norm(est.linear) == 0.0) is restarted
+    est = TwistEstimator()
+    est.update(1.0, [0, 0, 0], [1, 0, 0, 0])  # lists of integers are positions and quaternions too
+    est.update(1.1, [1, 0, 0], [1, 0, 0, 0])
+    assert est.linear[0] > 0.0 and est.angular.tolist() == [0.0, 0.0, 0.0]
+
+
+def test_stale_only_past_the_timeout():
+    s = StalenessMonitor(0.5)
+    assert s.is_stale(0.0)  # nothing yet
+    s.mark_good(1.0)
+    assert not s.is_stale(1.5) and s.is_stale(1.5001)
+
+
+def test_tracker_configuration_problems_are_named_and_refused_on_reconfigure():
+    assert TrackerConfig().problem() is None
+    assert TrackerConfig(expected_frame_id="").problem() == (
+        "expected_frame_id is empty: give the Vicon world frame (e.g. 'map' for OPT4SMART)")
+    assert TrackerConfig(max_stamp_skew_s=0.0).problem() == "max_stamp_skew_s must be > 0 s, got 0.0"
+    assert "occluded_position_m must be 3 finite values" in TrackerConfig(occluded_position_m=(0, 0)).problem()
+    assert TrackerConfig(occluded_position_m=(1, 2, 3)).problem() is None  # integers are metres too
+    tracker = TargetTracker()
+    with pytest.raises(ValueError, match=r"^max_stamp_skew_s must be > 0 s, got -1\.0$"):
+        tracker.reconfigure(TrackerConfig(max_stamp_skew_s=-1.0))
+    assert tracker.config.max_stamp_skew_s == 0.5  # refused: the old settings stay
+
+
+def test_the_tracker_counts_reacquisitions_and_ages_from_the_last_accepted_receipt():
+    tracker = TargetTracker(TrackerConfig(reacquire_samples=2, max_linear_speed_mps=1.0))
+    assert tracker.age_s(5.0) == math.inf
+    t = 10.0
+    assert tracker.update(t, t, P_OK, Q_I, "map").accepted
+    assert tracker.age_s(10.25) == 0.25
+    for k in range(2):
+        far = P_OK + _v(2.0 + k, 0.0, 0.0)  # two jumps to new places, each held for two samples
+        results = [tracker.update(t + 0.01 * i, t + 0.01 * i, far, Q_I, "map") for i in (1 + 4 * k, 2 + 4 * k)]
+        assert not results[0].accepted and results[1].reacquired
+    assert tracker.reacquired_count == 2
+
+
+def test_a_stamp_that_does_not_advance_is_dropped_with_its_reason():
+    tracker = TargetTracker(TrackerConfig(max_linear_speed_mps=1.0))
+    assert tracker.update(10.0, 10.0, P_OK, Q_I, "map").accepted
+    repeated = tracker.update(10.01, 10.0, P_OK, Q_I, "map")
+    assert repeated.reason is DropReason.STAMP_NOT_INCREASING
+    assert tracker.dropped[DropReason.STAMP_NOT_INCREASING.value] == 1
+    far = P_OK + _v(5.0, 0.0, 0.0)
+    assert tracker.update(10.02, 10.02, far, Q_I, "map").reason is DropReason.OUTLIER
+    # a second far sample with the rejected one's stamp: a duplicate, not a track to re-acquire
+    assert tracker.update(10.03, 10.02, far, Q_I, "map").reason is DropReason.STAMP_NOT_INCREASING
+    assert tracker.update(10.04, 10.04, far, Q_I, "map").reason is DropReason.OUTLIER  # its stamp advances
+
+
+def test_the_occlusion_position_of_the_configuration_is_used():
+    tracker = TargetTracker(TrackerConfig(occluded_position_m=(0.5, 0.0, 0.0)))
+    assert tracker.update(1.0, 1.0, np.array([0.5, 0.0, 0.0]), Q_I, "map").reason is DropReason.OCCLUDED
+    assert tracker.update(1.0, 1.0, np.zeros(3), Q_I, "map").accepted
