@@ -330,3 +330,97 @@ def test_a_measured_pose_whose_squares_overflow_is_refused_as_non_finite(ctrl):
     assert ctrl.on_measured_ee_pose(0.0, huge, np.array([1e154, 0.0, 0.0, 0.0])) == "non-finite"
     assert ctrl.on_target(0.0, "", huge, np.array([1e154, 0.0, 0.0, 0.0]), checked=True) == "non-finite"
     assert ctrl.on_target_twist(0.0, "", huge, np.array([1e154, 0.0, 0.0]), checked=True) == "non-finite"
+
+
+def test_each_refused_pose_is_counted(ctrl):
+    for _ in range(3):
+        ctrl.on_target(0.0, "map", P_G, Q_G)
+    ctrl.on_ee_pose(0.0, "base_link", P_G, np.zeros(4))
+    assert ctrl.rejected == {"target": 3, "target_twist": 0, "ee_pose": 1}
+
+
+def test_a_checked_target_is_copied_and_drives_the_step(default_ds):
+    for compiled in (True, False):
+        c = DsController(default_ds, DsConfig(standoff_m=0.0))
+        c.compiled = compiled
+        p, q = P_G.copy(), Q_G.copy()
+        assert c.on_target(0.0, "", p, q, checked=True) is None
+        p[0] += 1.0  # the caller reuses its buffers
+        q[:] = 0.0
+        np.testing.assert_array_equal(c.target[0], P_G)
+        np.testing.assert_array_equal(c.target[1], Q_G)
+        c.on_ee_pose(0.0, "base_link", P_G, Q_G)
+        out = c.step(0.0)
+        assert out.state is State.CONVERGED and np.all(np.isfinite(out.twist_base))
+
+
+def test_a_target_seen_again_after_a_gap_forgets_the_180_degree_side(default_ds):
+    c = DsController(default_ds, DsConfig(target_timeout_s=0.25))
+    resets = []
+    inner = c._evaluate
+    inner_reset = inner.reset
+
+    def reset():
+        resets.append(1)
+        inner_reset()
+
+    inner.reset = reset
+    c.on_target(0.0, "base_link", P_G, Q_G)
+    c.on_target(0.25, "base_link", P_G, Q_G)  # fresh up to the timeout
+    assert resets == []
+    c.on_target(0.6, "base_link", P_G, Q_G)  # 0.35 s without a target
+    assert resets == [1]
+
+
+def test_the_window_keeps_samples_at_the_same_time_and_starts_over_when_the_clock_goes_back(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_hold_s=0.3))
+    dx = np.array([0.009, 0.0, 0.0])
+    c.on_target(1.0, "base_link", P_G, Q_G)
+    c.on_target(1.1, "base_link", P_G + dx, Q_G)
+    c.on_target(1.1, "base_link", P_G + dx, Q_G)  # a second sample at the same time
+    assert c.target_window_speed_m_s()[0] == pytest.approx(0.009 / 0.3)
+    c.on_target(0.5, "base_link", P_G + dx, Q_G)  # the clock went back
+    assert c.target_window_speed_m_s() == (0.0, 0.0)
+
+
+def test_a_target_moving_faster_than_the_standoff_speed_on_average_gets_the_standoff(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_m=0.05, standoff_speed_m_s=0.03, standoff_hold_s=0.3))
+    v = np.array([0.045, 0.0, 0.0])  # 1.5 × the threshold: below twice it, so only the window average sees it
+    t = 0.0
+    for k in range(200):
+        t = k * 0.005
+        c.on_target(t, "base_link", P_G + v * t, Q_G)
+        c.on_ee_pose(t, "base_link", P_G + v * t, Q_G)
+        c.step(t)
+    assert c.standoff_now_m == 0.05
+
+
+def test_a_second_source_is_a_fault_with_zeros_naming_it(ctrl):
+    feed(ctrl, 0.0, P_G + 0.1, Q_G)
+    ctrl.source_fault = "2 publishers on /target: /a, /b"
+    out = ctrl.step(0.0)
+    assert out.state is State.FAULT and out.reason == "2 publishers on /target: /a, /b"
+    assert out.twist_base.shape == (6,) and not np.any(out.twist_base)
+
+
+def test_an_evaluation_error_names_its_type(ctrl):
+    feed(ctrl, 0.0, P_G + 0.1, Q_G)
+
+    def broken(*args):
+        raise ZeroDivisionError("injected")
+
+    ctrl._evaluate = broken
+    ctrl._evaluate.reset = lambda: None
+    assert ctrl.step(0.0).reason == "DS evaluation failed: ZeroDivisionError: injected"
+
+
+def test_the_numpy_path_reports_the_relative_pose_and_needs_both_errors_small(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_m=0.0))
+    c.compiled = False
+    turned = quat.mul(Q_G, quat.exp(np.array([0.0, 0.0, 0.2])))  # at the position, 0.4 rad off
+    feed(c, 0.0, P_G, turned)
+    out = c.step(0.0)
+    assert out.state is State.TRACKING
+    x_rel, q_rel = c.last_relative_pose
+    np.testing.assert_allclose(x_rel, 0.0, atol=1e-12)
+    assert float(quat.angle(q_rel)) == pytest.approx(0.4)
