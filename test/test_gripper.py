@@ -563,3 +563,48 @@ def test_errors_exactly_at_the_tolerances_are_within():
     assert m.update_errors(0.0, 0.01, 0.1) is True
     m = ConvergenceMonitor(position_tolerance_m=0.01, orientation_tolerance_rad=0.1, dwell_s=0.0)
     assert m.update_errors(0.0, 0.0100001, 0.0) is False and m.update_errors(0.0, 0.0, 0.1000001) is False
+
+
+def test_async_gripper_runs_blocking_backends_and_ones_that_do_not_say_on_its_worker_thread():
+    import threading
+
+    class Recorder:
+        name = "rec"
+
+        def __init__(self):
+            self.threads = []
+
+        def close(self):
+            self.threads.append(threading.current_thread())
+            return GripperResult(True, "closed", True)
+
+        def open(self):
+            return self.close()
+
+    class NonBlocking(Recorder):
+        blocking = False
+
+    class Blocking(Recorder):
+        blocking = True
+
+    for backend, on_caller in ((Recorder(), False), (Blocking(), False), (NonBlocking(), True)):
+        g = AsyncGripper(backend)
+        g.request_close()
+        assert g.wait(5.0) == GripperResult(True, "closed", True)
+        assert (backend.threads[0] is threading.current_thread()) is on_caller, type(backend).__name__
+        g.shutdown()
+
+
+def test_async_gripper_turns_a_non_blocking_backend_that_raises_into_a_failed_result():
+    class Raising:
+        name, blocking = "raiser", False
+
+        def close(self):
+            raise RuntimeError("boom")
+
+        def open(self):
+            raise RuntimeError("boom")
+
+    g = AsyncGripper(Raising())
+    g.request_close()
+    assert g.poll() == GripperResult(False, "gripper raiser: RuntimeError: boom")

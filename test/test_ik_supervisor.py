@@ -325,6 +325,7 @@ def test_a_close_on_nothing_backs_off_retries_and_faults_after_the_last_attempt(
             break
     assert entry[2] is State.FAULT and "closed on nothing 3 of 3" in entry[3]
     assert gripper.calls == ["close", "open", "close", "open", "close"]
+    assert arm.sup.gripper_close_requests == 3 and arm.sup.missed_grasps == 3
     assert not np.any(arm.commands[-1])
 
 
