@@ -31,7 +31,7 @@ def relative_pose(p_E, q_E, p_G, q_G):
 
 
 def test_relative_motion_follows_the_ds_while_the_target_moves(ctrl, default_ds):
-    """SPEC §2.8: moving the TCP by the output twist and the grasp frame by its own twist for a short δ
+    """docs/design.md §2.8: moving the TCP by the output twist and the grasp frame by its own twist for a short δ
     changes the relative pose by exactly the (limited) DS twist in G (central finite differences)."""
     demo = default_ds.demo
     p_E = P_G + quat.rotate(Q_G, demo.x[40])
@@ -133,7 +133,7 @@ def test_bad_poses_are_refused_and_the_last_good_target_is_kept(ctrl, p, q):
 
 def test_an_evaluation_error_is_a_fault_with_zeros_and_the_next_tick_recovers(ctrl):
     feed(ctrl, 0.0, P_G + 0.1, Q_G)
-    good = ctrl._evaluate
+    good = ctrl.evaluator
 
     class Broken:
         resets = 0
@@ -144,11 +144,11 @@ def test_an_evaluation_error_is_a_fault_with_zeros_and_the_next_tick_recovers(ct
         def reset(self):
             self.resets += 1
 
-    ctrl._evaluate = broken = Broken()
+    ctrl.evaluator = broken = Broken()
     out = ctrl.step(0.0)
     assert out.state is State.FAULT and "injected" in out.reason and not np.any(out.twist_base)
     assert broken.resets == 1  # the 180° side memory is forgotten after a failure
-    ctrl._evaluate = good
+    ctrl.evaluator = good
     assert ctrl.step(0.0).state is State.TRACKING
 
 
@@ -357,7 +357,7 @@ def test_a_checked_target_is_copied_and_drives_the_step(default_ds):
 def test_a_target_seen_again_after_a_gap_forgets_the_180_degree_side(default_ds):
     c = DsController(default_ds, DsConfig(target_timeout_s=0.25))
     resets = []
-    inner = c._evaluate
+    inner = c.evaluator
     inner_reset = inner.reset
 
     def reset():
@@ -409,8 +409,8 @@ def test_an_evaluation_error_names_its_type(ctrl):
     def broken(*args):
         raise ZeroDivisionError("injected")
 
-    ctrl._evaluate = broken
-    ctrl._evaluate.reset = lambda: None
+    ctrl.evaluator = broken
+    ctrl.evaluator.reset = lambda: None
     assert ctrl.step(0.0).reason == "DS evaluation failed: ZeroDivisionError: injected"
 
 

@@ -1,4 +1,4 @@
-"""Moving-target math (SPEC §2.8) and the Vicon filtering pipeline (SPEC §4), without ROS."""
+"""Moving-target math (docs/design.md §2.8) and the Vicon filtering pipeline (docs/design.md §4), without ROS."""
 
 import math
 
@@ -159,7 +159,7 @@ def _v(x, y, z):
         (P_OK, [1.0, np.nan, 0.0, 0.0], DropReason.NON_FINITE),  # one NaN: corruption, not occlusion
         (P_OK, [-np.inf, 0.0, 0.0, 0.0], DropReason.NON_FINITE),
         ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),  # the SDK's cleared output
-        ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),  # OPT4SMART: zeros + identity (SPEC §4)
+        ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),  # OPT4SMART (docs/design.md §5.4)
         ([0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], DropReason.OCCLUDED),  # SDK header: [1,0,0,0] in x,y,z,w
         ([0.0, 0.0, 0.0], [np.nan] * 4, DropReason.OCCLUDED),  # zero q through tf2::setRotation → NaN
         ([-0.0, 0.0, -0.0], [1.0, 0.0, 0.0, 0.0], DropReason.OCCLUDED),
@@ -206,7 +206,7 @@ Q_I = quat.IDENTITY
 
 
 def _gate():
-    return OutlierGate(max_speed_mps=2.0, max_angular_speed_radps=6.0, slack_m=0.01, slack_rad=0.05,
+    return OutlierGate(max_speed_m_s=2.0, max_angular_speed_rad_s=6.0, slack_m=0.01, slack_rad=0.05,
                        reacquire_samples=5)
 
 
@@ -469,7 +469,7 @@ def test_tracker_drops_motion_capture_tracking_unknown_orientation_as_occlusion(
 
 
 def test_tracker_refuses_a_stamp_an_hour_ahead_and_keeps_the_real_stream():
-    """Issue 15 §1: one pose stamped 1 h ahead used to pass the gate from anywhere and lock the stream out."""
+    """One pose stamped 1 h ahead used to pass the gate from anywhere and lock the stream out."""
     tr = _tracker()
     for k in range(10):
         _recv(tr, 0.005 * k, P_OK)
@@ -545,12 +545,12 @@ def test_tracker_refuses_an_unusable_configuration_with_the_reason(field, value,
     assert TrackerConfig(**{field: value}).problem()
 
 
-def test_tracker_legacy_three_argument_call_keeps_the_old_stamp_only_behaviour():
-    """target_node calls update(stamp, p, q) until it passes its clock: same results as before."""
+def test_tracker_update_needs_the_receipt_time_and_the_stamp():
+    """One signature: (receipt time, stamp, p, q[, frame]); a stamp-only call no longer passes for one."""
     tr = _tracker()
-    assert tr.update(0.0, P_OK, Q_I).accepted
-    assert tr.update(0.0, P_OK, Q_I).reason is DropReason.STAMP_NOT_INCREASING
-    assert tr.update(0.005, [0.0, 0.0, 0.0], Q_I).reason is DropReason.OCCLUDED
+    with pytest.raises(TypeError):
+        tr.update(T0, P_OK, Q_I)
+    assert tr.update(T0, T0, P_OK, Q_I).accepted
 
 
 def test_tracker_twist_is_the_grasp_frame_twist_in_base():
@@ -604,10 +604,10 @@ def test_tracker_reset_accepts_next_pose_anywhere_even_with_an_older_stamp():
 
 def test_the_gate_and_estimator_defaults_are_the_tracker_defaults():
     gate, est, cfg = OutlierGate(), TwistEstimator(), TrackerConfig()
-    assert (gate.max_speed_mps, gate.max_angular_speed_radps, gate.slack_m, gate.slack_rad,
-            gate.reacquire_samples) == (cfg.max_linear_speed_mps, cfg.max_angular_speed_radps,
+    assert (gate.max_speed_m_s, gate.max_angular_speed_rad_s, gate.slack_m, gate.slack_rad,
+            gate.reacquire_samples) == (cfg.max_linear_speed_m_s, cfg.max_angular_speed_rad_s,
                                         cfg.outlier_slack_m, cfg.outlier_slack_rad, cfg.reacquire_samples)
-    assert (gate.max_speed_mps, gate.max_angular_speed_radps, gate.slack_m, gate.slack_rad,
+    assert (gate.max_speed_m_s, gate.max_angular_speed_rad_s, gate.slack_m, gate.slack_rad,
             gate.reacquire_samples) == (3.0, 12.0, 0.02, 0.1, 10)
     assert (est.cutoff_hz, est.reset_gap_s) == (5.0, 0.5) == (cfg.twist_cutoff_hz, cfg.reset_gap_s)
     tracker = TargetTracker(TrackerConfig(reset_gap_s=0.25, twist_cutoff_hz=2.0))
@@ -625,7 +625,7 @@ def test_two_reacquire_samples_are_allowed_and_the_refusals_say_why():
 
 
 def test_the_gate_limits_are_inclusive_and_a_reset_forgets_the_reference():
-    gate = OutlierGate(max_speed_mps=2.0, max_angular_speed_radps=4.0, slack_m=0.0, slack_rad=0.0,
+    gate = OutlierGate(max_speed_m_s=2.0, max_angular_speed_rad_s=4.0, slack_m=0.0, slack_rad=0.0,
                        reacquire_samples=3)
     assert gate.would_accept(0.0, P_OK + _v(9.0, 0.0, 0.0), Q_I)  # no reference yet: anything
     gate.check(0.0, P_OK, Q_I)
@@ -639,7 +639,7 @@ def test_the_gate_limits_are_inclusive_and_a_reset_forgets_the_reference():
 
 
 def test_a_new_pose_is_reacquired_after_exactly_reacquire_samples_even_after_a_reset():
-    gate = OutlierGate(max_speed_mps=1.0, slack_m=0.0, reacquire_samples=3)
+    gate = OutlierGate(max_speed_m_s=1.0, slack_m=0.0, reacquire_samples=3)
     far = P_OK + _v(1.0, 0.0, 0.0)
     for _ in range(2):
         gate.check(0.0, P_OK, Q_I)
@@ -688,7 +688,7 @@ def test_tracker_configuration_problems_are_named_and_refused_on_reconfigure():
 
 
 def test_the_tracker_counts_reacquisitions_and_ages_from_the_last_accepted_receipt():
-    tracker = TargetTracker(TrackerConfig(reacquire_samples=2, max_linear_speed_mps=1.0))
+    tracker = TargetTracker(TrackerConfig(reacquire_samples=2, max_linear_speed_m_s=1.0))
     assert tracker.age_s(5.0) == math.inf
     t = 10.0
     assert tracker.update(t, t, P_OK, Q_I, "map").accepted
@@ -701,7 +701,7 @@ def test_the_tracker_counts_reacquisitions_and_ages_from_the_last_accepted_recei
 
 
 def test_a_stamp_that_does_not_advance_is_dropped_with_its_reason():
-    tracker = TargetTracker(TrackerConfig(max_linear_speed_mps=1.0))
+    tracker = TargetTracker(TrackerConfig(max_linear_speed_m_s=1.0))
     assert tracker.update(10.0, 10.0, P_OK, Q_I, "map").accepted
     repeated = tracker.update(10.01, 10.0, P_OK, Q_I, "map")
     assert repeated.reason is DropReason.STAMP_NOT_INCREASING

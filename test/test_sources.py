@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from coupled_ds_ros.control.joint_states import JointStateMerger
+from coupled_ds_ros.control.joint_states import JointStateFault, JointStateMerger
 from coupled_ds_ros.control.sources import SourceGuard
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES
 
@@ -43,7 +43,7 @@ def test_a_forgotten_joint_state_publisher_at_zeros_is_refused_as_a_second_sourc
     assert m.update(0.000, names, Q0.tolist(), 0.000) is None
     assert m.update(0.002, names, (Q0 + 0.001).tolist(), 0.002) is None  # the arm moving at 0.5 rad/s
     reason = m.update(0.004, names, [0.0] * 6, 0.004)
-    assert reason and "second source" in reason
+    assert reason.kind is JointStateFault.SECOND_SOURCE and "second source" in reason.text
     assert not m.complete  # the arm stops until a consistent stream is back
 
 
@@ -54,7 +54,8 @@ def test_a_replay_of_old_positions_is_refused_while_the_arm_moves():
     for k in range(500):  # 1 s at 1 rad/s on the shoulder
         q[0] += 0.002
         assert m.update(0.002 * k, names, q.tolist(), 0.002 * k) is None
-    assert "second source" in m.update(1.0, names, Q0.tolist(), 1.0)  # fresh stamp, positions 1 s old
+    reason = m.update(1.0, names, Q0.tolist(), 1.0)  # fresh stamp, positions 1 s old
+    assert reason.kind is JointStateFault.SECOND_SOURCE
 
 
 def test_the_reason_names_every_problem_exactly():
@@ -92,16 +93,22 @@ def test_joint_state_refusals_say_why_and_forget_the_arm():
     names = list(UR_JOINT_NAMES)
     assert m.update(0.0, names, Q0.tolist(), 0.0) is None and m.complete
     dup = ["shoulder_pan_joint", "shoulder_pan_joint", *names[2:]]
-    assert m.update(0.1, dup, Q0.tolist(), 0.1) == f"duplicate joint names in {dup}"
+    dup_reason = m.update(0.1, dup, Q0.tolist(), 0.1)
+    assert dup_reason.kind is JointStateFault.DUPLICATE_NAMES and str(dup_reason) == f"duplicate joint names in {dup}"
     assert not m.complete  # a refusal forgets every position
-    assert m.update(0.2, names, Q0[:5].tolist(), 0.2) == "6 names but 5 positions"
+    short = m.update(0.2, names, Q0[:5].tolist(), 0.2)
+    assert short.kind is JointStateFault.MISSING_POSITIONS and str(short) == "6 names but 5 positions"
     bad = Q0.copy()
     bad[[1, 4]] = [np.nan, np.inf]
-    assert m.update(0.3, names, bad.tolist(), 0.3) == "non-finite position for ['shoulder_lift_joint', 'wrist_2_joint']"
+    nan = m.update(0.3, names, bad.tolist(), 0.3)
+    assert nan.kind is JointStateFault.NON_FINITE
+    assert str(nan) == "non-finite position for ['shoulder_lift_joint', 'wrist_2_joint']"
     assert m.rejected == 3
     assert m.update(0.4, names, Q0.tolist(), 0.4) is None
-    assert m.update(0.5, names, (Q0 + 1.0).tolist(), 0.5) == (  # 2π rad/s × 0.1 s + 0.02 rad allowed
-        "positions jumped 1.000 rad in 100 ms: a second source on the topic (joint_state_publisher, a bag)?")
+    jump = m.update(0.5, names, (Q0 + 1.0).tolist(), 0.5)  # 2π rad/s × 0.1 s + 0.02 rad allowed
+    assert jump.kind is JointStateFault.SECOND_SOURCE
+    assert str(jump) == ("positions jumped 1.000 rad in 100 ms: a second source on the topic "
+                         "(joint_state_publisher, a bag)?")
 
 
 def test_a_jump_is_judged_on_the_stamps_when_both_have_one_else_on_receipt():

@@ -1,4 +1,4 @@
-"""Issue 15, quick form: three attacks on the graph, each against the loop as five separate processes over
+"""The untrusted graph, quick form: three attacks on the graph, each against the loop as five separate processes over
 loopback DDS (faults/untrusted.py; all of them run in ``make faults``). Pass criteria are measured on the
 TCP (forward kinematics of the simulated arm's /joint_states): at most 5 mm toward the attacker's pose,
 every gripper close within 7 mm of the bottle's grasp pose, and the reaction logged with its reason.
@@ -58,3 +58,38 @@ def test_graph_guard_checks_the_graph_on_the_first_message_after_a_new_writer_ma
     guard.on_message(sub)
     guard.on_message(sub)
     assert calls == [1]  # checked once when the second writer matched, not at every message
+
+
+class _FakeGraphNode:
+    """The graph calls GraphGuard.publishers makes: writers per topic and the graph's node names."""
+
+    def __init__(self, writers: list[tuple[str, str]], nodes: list[tuple[str, str]]) -> None:
+        self.writers, self.nodes = writers, nodes
+
+    def get_publishers_info_by_topic(self, topic: str):
+        from types import SimpleNamespace
+
+        return [SimpleNamespace(node_name=n, node_namespace=ns) for n, ns in self.writers]
+
+    def get_node_names_and_namespaces(self):
+        return self.nodes
+
+
+def _publishers(writers, nodes) -> list[str]:
+    from coupled_ds_ros.control.sources import SourceGuard
+    from coupled_ds_ros.ros.graph_guard import GraphGuard
+
+    guard = GraphGuard.__new__(GraphGuard)
+    guard._node = _FakeGraphNode(writers, nodes)
+    guard.guard = SourceGuard(["/coupled_ds/twist"], [], "/ik_node")
+    return guard.publishers()["/coupled_ds/twist"]
+
+
+def test_two_nodes_that_share_a_name_are_two_sources_one_node_with_two_writers_is_one():
+    from coupled_ds_ros.control.sources import SourceGuard
+
+    check = SourceGuard(["/coupled_ds/twist"], [], "/ik_node").check
+    one_node = _publishers([("ds_node", "/"), ("ds_node", "/")], [("ds_node", "/"), ("ik_node", "/")])
+    assert check(0.0, {"/coupled_ds/twist": one_node}) == ""  # one node, two QoS
+    two_nodes = _publishers([("ds_node", "/"), ("ds_node", "/")], [("ds_node", "/"), ("ds_node", "/")])
+    assert "2 publishers on /coupled_ds/twist" in check(0.0, {"/coupled_ds/twist": two_nodes})

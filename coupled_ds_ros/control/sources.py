@@ -6,6 +6,7 @@ their messages are simply mixed in. So each node lists, once a second (the ROS s
 ``get_publishers_info_by_topic``), the publishers of each guarded topic and hands them here:
 
 - an **input** topic may have at most one publisher (besides the ``allowed`` node names, e.g. a bag player);
+  the ROS side names the writers of nodes that share one name apart (:mod:`coupled_ds_ros.ros.graph_guard`);
 - an **output** topic may have no publisher but this node (two IK nodes interleave commands);
 
 otherwise :meth:`SourceGuard.check` returns the reason naming the nodes, and the node goes to FAULT with zeros
@@ -44,7 +45,7 @@ class SourceGuard:
         problems = []
         for topic in self.inputs:
             nodes = {n for n in publishers.get(topic, []) if n not in self.allowed}
-            if len(nodes) > 1:  # several publishers of one node (e.g. two QoS) are one source
+            if len(nodes) > 1:  # several writers of one node (e.g. two QoS) are one source
                 problems.append(f"{len(nodes)} publishers on {topic}: {', '.join(sorted(nodes))}")
         for topic in self.outputs:
             others = {n for n in publishers.get(topic, []) if n != self.own_name and n not in self.allowed}

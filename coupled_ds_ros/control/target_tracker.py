@@ -1,4 +1,4 @@
-"""Vicon target filtering for the target node (SPEC §2.8, §4). No ROS imports.
+"""Vicon target filtering for the target node (docs/design.md §2.8, §4). No ROS imports.
 
 The per-Vicon-message pipeline at 100–250 Hz: :func:`validate_pose` (the shared input policy),
 :class:`OutlierGate`, :class:`TwistEstimator`, :class:`StalenessMonitor`, and :class:`TargetTracker`
@@ -10,8 +10,8 @@ Frames and units as in :mod:`coupled_ds_ros.core.frames`; quaternions scalar-fir
 - OPT4SMART ``ros2-vicon-receiver`` v1.0.x (``vicon_receiver/src/communicator.cpp``) never reads the
   SDK's ``Occluded`` flag: an occluded segment keeps being published with the SDK's cleared translation,
   exactly ``(0, 0, 0)`` m, passed through ``tf2::doTransform`` with the ``map_xyz``/``map_rpy`` static
-  transform (so exactly ``map_xyz`` when that is set). The rotation is the identity per the issue reports
-  and SPEC §4, ``[1,0,0,0]`` in the SDK's x,y,z,w order per the DataStream SDK 1.12 header, or all zeros
+  transform (so exactly ``map_xyz`` when that is set). The rotation is the identity as users of the bridge report it
+  (docs/design.md §5.4), ``[1,0,0,0]`` in the SDK's x,y,z,w order per the DataStream SDK 1.12 header, or all zeros
   per the SDK 1.12 source (``ClientUtils::Clear``), which ``tf2::Matrix3x3::setRotation`` turns into NaN.
   Hence the rule: **a position exactly equal to the occlusion position is occlusion, whatever the
   quaternion** (a real marker is never at exactly 0.000000 m on all three axes).
@@ -201,7 +201,7 @@ class OutlierGate:
     **Rule.** Let ``(t₀, p₀, q₀)`` be the last accepted sample (t: receipt time, s). A sample
     ``(t, p, q)`` is *consistent* with it when ``‖p − p₀‖ ≤ v_max (t − t₀) + slack_m`` and
     ``d(q, q₀) ≤ ω_max (t − t₀) + slack_rad``
-    (``d`` the rotation angle of SPEC §1; the slacks absorb measurement noise at small dt). Consistent
+    (``d`` the rotation angle of docs/design.md §1; the slacks absorb measurement noise at small dt). Consistent
     samples are accepted. Because the bound grows with t − t₀, a genuine move during a gap (or during a
     long run of rejections) passes once it is physically reachable.
 
@@ -218,16 +218,16 @@ class OutlierGate:
 
     def __init__(
         self,
-        max_speed_mps: float = 3.0,
-        max_angular_speed_radps: float = 12.0,
+        max_speed_m_s: float = 3.0,
+        max_angular_speed_rad_s: float = 12.0,
         slack_m: float = 0.02,
         slack_rad: float = 0.1,
         reacquire_samples: int = 10,
     ) -> None:
         if reacquire_samples < 2:
             raise ValueError("reacquire_samples must be ≥ 2 (1 would accept every jump)")
-        self.max_speed_mps = float(max_speed_mps)
-        self.max_angular_speed_radps = float(max_angular_speed_radps)
+        self.max_speed_m_s = float(max_speed_m_s)
+        self.max_angular_speed_rad_s = float(max_angular_speed_rad_s)
         self.slack_m = float(slack_m)
         self.slack_rad = float(slack_rad)
         self.reacquire_samples = int(reacquire_samples)
@@ -242,10 +242,10 @@ class OutlierGate:
     def _consistent(self, a: _Sample, t: float, p: np.ndarray, q: np.ndarray) -> bool:
         dt = max(t - a[0], 0.0)
         dp = p - a[1]
-        if math.sqrt(float(dp @ dp)) > self.max_speed_mps * dt + self.slack_m:
+        if math.sqrt(float(dp @ dp)) > self.max_speed_m_s * dt + self.slack_m:
             return False
         dot = min(abs(float(q @ a[2])), 1.0)
-        return 2.0 * math.acos(dot) <= self.max_angular_speed_radps * dt + self.slack_rad
+        return 2.0 * math.acos(dot) <= self.max_angular_speed_rad_s * dt + self.slack_rad
 
     def would_accept(self, t_s: float, p: np.ndarray, q: np.ndarray) -> bool:
         """Whether :meth:`check` would accept this sample (no state change)."""
@@ -389,8 +389,8 @@ class TrackerConfig:
     T_bW: RigidTransform = field(default_factory=RigidTransform.identity)
     T_OG: RigidTransform = field(default_factory=RigidTransform.identity)
     quat_norm_tolerance: float = 0.05
-    max_linear_speed_mps: float = 3.0
-    max_angular_speed_radps: float = 12.0
+    max_linear_speed_m_s: float = 3.0
+    max_angular_speed_rad_s: float = 12.0
     outlier_slack_m: float = 0.02
     outlier_slack_rad: float = 0.1
     reacquire_samples: int = 10
@@ -459,7 +459,7 @@ class TargetTracker:
     def _build(self) -> None:
         c = self.config
         self.gate = OutlierGate(
-            c.max_linear_speed_mps, c.max_angular_speed_radps, c.outlier_slack_m, c.outlier_slack_rad,
+            c.max_linear_speed_m_s, c.max_angular_speed_rad_s, c.outlier_slack_m, c.outlier_slack_rad,
             c.reacquire_samples,
         )
         self.estimator = TwistEstimator(c.twist_cutoff_hz, c.reset_gap_s)
@@ -495,7 +495,7 @@ class TargetTracker:
         now_s: float,
         stamp_s: float,
         p_WO: ArrayLike,
-        q_WO: ArrayLike | None = None,
+        q_WO: ArrayLike,
         frame_id: str | None = None,
     ) -> TrackResult:
         """Process one measured object pose.
@@ -506,20 +506,13 @@ class TargetTracker:
             p_WO: position of the object in the Vicon world W (m).
             q_WO: its orientation, scalar-first ``[w, x, y, z]`` (convert from the message's x, y, z, w).
             frame_id: the message's ``header.frame_id``; None skips the frame check (the caller has none).
-
-        Transitional form ``update(stamp_s, p_WO, q_WO)`` (three arguments, what target_node calls until
-        it passes its clock): the stamp also stands for the receipt time and is not judged (the old rule).
         """
-        if q_WO is None:  # legacy three-argument call: (stamp_s, p_WO, q_WO)
-            now_s, stamp_s, p_WO, q_WO = float(now_s), float(now_s), stamp_s, p_WO
-            stamp: float | None = float(now_s)
-        else:
-            c = self.config
-            if frame_id is not None and frame_id != c.expected_frame_id:
-                return self._drop(DropReason.WRONG_FRAME)
-            stamp, reason = judge_stamp(now_s, stamp_s, c.max_stamp_skew_s, c.allow_unstamped)
-            if reason is not None:
-                return self._drop(reason)
+        c = self.config
+        if frame_id is not None and frame_id != c.expected_frame_id:
+            return self._drop(DropReason.WRONG_FRAME)
+        stamp, reason = judge_stamp(now_s, stamp_s, c.max_stamp_skew_s, c.allow_unstamped)
+        if reason is not None:
+            return self._drop(reason)
         now_s = float(now_s)
         check = validate_pose(p_WO, q_WO, self.config.quat_norm_tolerance, self._occluded_p)
         if not check.ok:

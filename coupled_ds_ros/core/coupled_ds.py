@@ -1,4 +1,4 @@
-"""The coupled position + orientation DS learned from one demonstration (SPEC §2.2, 2.4–2.7).
+"""The coupled position + orientation DS learned from one demonstration (docs/design.md §2.2, 2.4–2.7).
 
 From a demonstration B (in its grasp frame G) build
 
@@ -38,16 +38,17 @@ from coupled_ds_ros.core.diffeomorphism import (
 
 @dataclass(frozen=True)
 class DSSettings:
-    """Settings of the DS (defaults follow SPEC §2.5, 2.7).
+    """Settings of the DS (defaults follow docs/design.md §2.5, 2.7).
 
     Attributes:
         n_samples: demonstration resampling N (uniform in time).
         lambda2: transverse gain λ2 of P (λ1 = 1): perturbations are pulled back to the line this
             many times faster than motion along it.
         r0_fraction: r0 as a fraction of ‖x′_1‖: below ~r0 from the goal the speed falls linearly.
-        beta: orientation feedback gain β < 0 (the angle decays at rate ½ γ2 |β| per second).
+        orientation_gain_per_s: the orientation feedback gain β < 0 of ``ω = γ2 β log(e)``, 1/s (the
+            angle decays at rate ½ γ2 |β| per second). (Not the fit's β: ``FitSettings.position_step_fraction``.)
         max_feedback_angular_speed_rad_s: γ2 saturates the feedback term to this speed (rad/s).
-        hysteresis: δ of the 180° flip rule (SPEC §2.7), on the scalar part of the error quaternion.
+        hysteresis: δ of the 180° flip rule (docs/design.md §2.7), on the scalar part of the error quaternion.
         check_starts: random starts of the fit-time rollout check (:func:`check_rollouts`); 0 skips it.
         fit: settings of both diffeomorphism fits.
     """
@@ -55,7 +56,7 @@ class DSSettings:
     n_samples: int = 200
     lambda2: float = 4.0
     r0_fraction: float = 0.03
-    beta: float = -4.0
+    orientation_gain_per_s: float = -4.0
     max_feedback_angular_speed_rad_s: float = 1.5
     hysteresis: float = 0.05
     check_starts: int = 32
@@ -66,7 +67,7 @@ class DSSettings:
             (10 <= self.n_samples <= 5000, "n_samples must be in [10, 5000]"),
             (1.0 <= self.lambda2 <= 50.0, "lambda2 must be in [1, 50]"),
             (0.0 < self.r0_fraction <= 0.5, "r0_fraction must be in (0, 0.5]"),
-            (-50.0 <= self.beta < 0.0, "beta must be negative (and >= -50)"),
+            (-50.0 <= self.orientation_gain_per_s < 0.0, "orientation_gain_per_s must be negative (and >= -50)"),
             (self.max_feedback_angular_speed_rad_s > 0.0, "max_feedback_angular_speed_rad_s must be > 0"),
             (0.0 <= self.hysteresis < 1.0, "hysteresis must be in [0, 1)"),
             (0 <= self.check_starts <= 10000, "check_starts must be in [0, 10000]"),
@@ -178,7 +179,7 @@ class CoupledDS:
         return v_b, w_b
 
     def latent_twist(self, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The DS in A (SPEC §2.5): ``ẋ = γ1 P x``, ``ω = γ2 β log(e) + Ad(e) J_ω2 ẋ``, ``e = q ⊗ ḡ2(x)``.
+        """The DS in A (docs/design.md §2.5): ``ẋ = γ1 P x``, ``ω = γ2 β log(e) + Ad(e) J_ω2 ẋ``, ``e = q ⊗ ḡ2(x)``.
 
         x (N, 3) m, q (N, 4) → (ẋ (N, 3) m/s, ω (N, 3) rad/s, world frame). Canonical log.
         """
@@ -195,7 +196,7 @@ class CoupledDS:
         return gamma1[..., None] * px
 
     def _feedback(self, log_e: np.ndarray) -> np.ndarray:
-        fb = self.settings.beta * log_e
+        fb = self.settings.orientation_gain_per_s * log_e
         n = np.linalg.norm(fb, axis=-1, keepdims=True)
         limit = self.settings.max_feedback_angular_speed_rad_s
         return np.where(n > limit, fb * (limit / np.maximum(n, 1e-300)), fb)
@@ -219,7 +220,7 @@ class CoupledDS:
             p1.kind, p1.center, p1.vector, p1.width,
             p2.kind, p2.center, p2.vector, p2.width,
             np.ascontiguousarray(self.P), float(self.v_lat), float(self.lambda1 * self.r0_m),
-            float(self.settings.beta), float(self.settings.max_feedback_angular_speed_rad_s),
+            float(self.settings.orientation_gain_per_s), float(self.settings.max_feedback_angular_speed_rad_s),
         )  # fmt: skip
 
     # ---------------------------------------------------------------------------- rollout
@@ -263,7 +264,12 @@ class TwistEvaluator:
     """Single-pose twist evaluation for a control loop (compiled; ~tens of µs at K ≈ 150).
 
     Keeps the sign of the orientation error between calls, so that at 180° the field picks one
-    side and flips only past the hysteresis (SPEC §2.7). Call :meth:`reset` when the target jumps.
+    side and flips only past the hysteresis (docs/design.md §2.7). Call :meth:`reset` when the target jumps.
+
+    A caller that runs the DS kernel inside a larger compiled call (``core/ds_step_kernel.py``) passes
+    :attr:`kernel_args`, :attr:`hysteresis_now`, :attr:`error_prev`, :attr:`error_out`,
+    :attr:`latent_position` and :attr:`twist_out` to it, then calls :meth:`commit` (what :meth:`__call__`
+    does around ``_kernels.ds_twist``).
     """
 
     def __init__(self, ds: CoupledDS) -> None:
@@ -284,6 +290,36 @@ class TwistEvaluator:
         self._fresh = True
         self._e_prev[:] = (1.0, 0.0, 0.0, 0.0)
 
+    @property
+    def kernel_args(self) -> tuple:
+        """The fitted model as the arguments of ``_kernels.ds_twist`` after the pose (read-only)."""
+        return self._args
+
+    @property
+    def hysteresis_now(self) -> float:
+        """The hysteresis δ for the next evaluation; −1 after :meth:`reset` (take the canonical side)."""
+        return -1.0 if self._fresh else self._hysteresis
+
+    @property
+    def error_prev(self) -> np.ndarray:
+        """The side memory: the error quaternion (scalar-first) of the last evaluation (4,), read by the kernel."""
+        return self._e_prev
+
+    @property
+    def error_out(self) -> np.ndarray:
+        """The buffer (4,) the kernel writes this evaluation's error quaternion into; :meth:`commit` keeps it."""
+        return self._e_out
+
+    @property
+    def twist_out(self) -> np.ndarray:
+        """The buffer (6,) the kernel writes the twist ``[v m/s, ω rad/s]`` (grasp frame) into."""
+        return self._out
+
+    def commit(self) -> None:
+        """After a kernel call on these buffers: keep :attr:`error_out` as the side memory."""
+        self._e_prev[:] = self._e_out
+        self._fresh = False
+
     def __call__(self, x_b: np.ndarray, q_b: np.ndarray) -> np.ndarray:
         """Twist ``[v (3) m/s, ω (3) rad/s]`` (world/grasp frame) at the pose (x_b m, q_b wxyz) of B.
 
@@ -293,8 +329,7 @@ class TwistEvaluator:
         self._q[:] = q_b
         h = -1.0 if self._fresh else self._hysteresis
         _kernels.ds_twist(self._x, self._q, *self._args, h, self._e_prev, self._out, self._e_out, self.latent_position)
-        self._e_prev[:] = self._e_out
-        self._fresh = False
+        self.commit()
         return self._out
 
 
@@ -304,8 +339,8 @@ class UnsafeModelError(ValueError):
 
 #: the refits, in order, when a fit fails the rollout check (each value only if below the settings'):
 #: a smaller β (shorter steps) and a smaller invertibility margin μ (less distortion per step).
-FALLBACK_FITS: tuple[dict[str, float], ...] = ({"beta": 0.4}, {"margin": 0.6})
-_FIT_SYMBOLS = {"beta": "β", "margin": "μ"}
+FALLBACK_FITS: tuple[dict[str, float], ...] = ({"position_step_fraction": 0.4}, {"margin": 0.6})
+_FIT_SYMBOLS = {"position_step_fraction": "β", "margin": "μ"}
 #: starts of the rollout check lie within this many demonstration extents of the goal.
 CHECK_EXTENT_FACTOR = 3.0
 #: linear speed bound: this times the demonstration's peak speed (good fits
@@ -401,7 +436,7 @@ def check_rollouts(ds: CoupledDS, n_starts: int = 32, seed: int = 0) -> RolloutC
 
 
 def latent_trajectories(demo_b: GraspFrameDemonstration) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """SPEC §2.2: positions of A (and D) (N, 3), orientations of A (N, 4) and of D (N, 4)."""
+    """docs/design.md §2.2: positions of A (and D) (N, 3), orientations of A (N, 4) and of D (N, 4)."""
     n = len(demo_b.t)
     s = (n - 1 - np.arange(n)) / (n - 1)
     x = s[:, None] * demo_b.x[0]
@@ -414,7 +449,7 @@ def limit_twist(twist: np.ndarray, max_linear: float, max_angular: float) -> tup
     """Scale the whole 6-D twist ``[v, ω]`` by one factor so ‖v‖ ≤ max_linear and ‖ω‖ ≤ max_angular.
 
     Scaling the parts separately would break the feedforward cancellation and the synchronisation
-    (SPEC §2.7). Returns the limited twist and the factor (1 when within limits).
+    (docs/design.md §2.7). Returns the limited twist and the factor (1 when within limits).
     """
     twist = np.asarray(twist, dtype=float)
     nl = float(np.linalg.norm(twist[:3]))
