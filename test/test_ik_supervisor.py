@@ -157,6 +157,17 @@ def test_joint_states_from_a_second_source_are_a_fault_held_until_none_came_for_
     assert state is State.FAULT and why.startswith("joint_states from two sources: positions jumped")
     arm.run_until(lambda h: h[2] is not State.FAULT, max_s=2.0 * JOINT_STATE_CONFLICT_HOLD_S)
     assert arm.t - t_conflict >= JOINT_STATE_CONFLICT_HOLD_S
+    assert arm.t - t_conflict <= JOINT_STATE_CONFLICT_HOLD_S + 2 * DT  # and not longer: the arm's stream is clean
+
+
+def test_a_second_source_on_the_joint_states_stops_with_a_ramp(kin):
+    arm = Arm(kin, resume_after_s=0.0)
+    arm.twist = 5 * TWIST
+    arm.run_until(lambda h: np.abs(h[1]).max() > 0.5)
+    arm.sup.on_joint_state(arm.t, list(UR_JOINT_NAMES), [0.0] * 6, arm.t)
+    _, cmd, state, _ = arm.cycle()
+    assert state is State.FAULT
+    assert 0 < np.abs(cmd).max() < np.abs(arm.commands[-2]).max()  # ramping down, not a step to zero
 
 
 def test_a_stale_twist_starts_the_stop_in_exactly_the_first_cycle_past_the_timeout(kin):
@@ -492,27 +503,6 @@ def test_a_second_source_on_an_input_is_a_fault_with_a_ramped_stop(kin):
     assert not np.any(arm.commands[-1])
     arm.sup.source_fault = ""
     arm.run_until(lambda h: h[2] is State.TRACKING, max_s=1.0)
-
-
-def test_one_joint_state_from_a_second_source_faults_until_none_came_for_the_hold_time(kin):
-    """A joint_state_publisher at 10 Hz interleaved with the arm must not stop and restart it at every message:
-    after one conflicting message the supervisor stays in FAULT (ramped stop) for the conflict hold time."""
-    from coupled_ds_ros.control.ik_supervisor import JOINT_STATE_CONFLICT_HOLD_S
-
-    hold_s = JOINT_STATE_CONFLICT_HOLD_S
-    arm = Arm(kin, resume_after_s=0.0)
-    arm.twist = 5 * TWIST
-    arm.run_until(lambda h: np.abs(h[1]).max() > 0.5)
-    t_conflict = arm.t
-    assert arm.sup.on_joint_state(arm.t, list(UR_JOINT_NAMES), [0.0] * 6, arm.t) is not None
-    _, cmd, state, reason = arm.cycle()
-    assert state is State.FAULT and "two sources" in reason
-    assert 0 < np.abs(cmd).max() < np.abs(arm.commands[-2]).max()  # a ramped stop
-    while arm.t < t_conflict + hold_s - 1e-9:  # the arm's own stream is clean all along
-        assert arm.cycle()[2] is State.FAULT
-    assert not np.any(arm.commands[-1])
-    arm.run_until(lambda h: h[2] is State.TRACKING, max_s=2 * DT)
-    assert hold_s >= 0.5  # long enough to span several messages of a 10 Hz publisher
 
 
 def test_a_node_that_checks_the_graph_commands_only_zeros_until_a_check_after_the_settle_time(kin):
