@@ -364,6 +364,7 @@ def main() -> int:
                     help="reuse mutants/: re-run the changed files' mutants and every mutant not caught")
     ap.add_argument("--report-only", action="store_true", help="write the document from the results on disk")
     ap.add_argument("--deadline", help="HH:MM (UTC, today): stop mutmut then and report what it checked")
+    ap.add_argument("--modules", nargs="+", help="only these modules of the package(s), e.g. quaternion frames")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "testing.md")
     args = ap.parse_args()
     try:
@@ -375,7 +376,7 @@ def main() -> int:
         hh, mm = (int(x) for x in args.deadline.split(":"))
         deadline = datetime.datetime.now(datetime.UTC).replace(hour=hh, minute=mm, second=0, microsecond=0)
     if not args.report_only:
-        if not args.keep:
+        if not args.keep and not args.modules:
             shutil.rmtree(ROOT / "mutants", ignore_errors=True)
         runs = json.loads(RUNS_FILE.read_text()) if args.keep and RUNS_FILE.exists() else []
         for pkg in args.only:
@@ -383,6 +384,9 @@ def main() -> int:
                 names, changed = incremental_names(pkg, read_results())
                 mode = (f"incremental: the mutants of {len(changed)} changed file(s) and every mutant not caught "
                         "before; caught verdicts of unchanged files kept")
+            elif args.modules:
+                names, changed = [f"coupled_ds_ros.{pkg}.{m}.*" for m in args.modules], []
+                mode = f"every mutant of {', '.join(args.modules)}"
             else:
                 names, changed, mode = [f"coupled_ds_ros.{pkg}.*"], [], "every mutant"
             if not names:
