@@ -378,7 +378,7 @@ def main() -> int:
     if not args.report_only:
         if not args.keep and not args.modules:
             shutil.rmtree(ROOT / "mutants", ignore_errors=True)
-        runs = json.loads(RUNS_FILE.read_text()) if args.keep and RUNS_FILE.exists() else []
+        runs = json.loads(RUNS_FILE.read_text()) if (args.keep or args.modules) and RUNS_FILE.exists() else []
         for pkg in args.only:
             if args.keep and SNAPSHOT_FILE.exists():
                 names, changed = incremental_names(pkg, read_results())
