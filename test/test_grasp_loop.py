@@ -238,3 +238,50 @@ def test_every_runner_of_the_composed_loop_drives_the_loop_object_and_wires_noth
     assert not wired, f"{path} calls {wired} of the loop's parts itself: call GraspLoop instead"
     source = (REPO / path).read_text(encoding="utf-8")
     assert "GraspLoop" in source or ".loop.tick(" in source or "GraspController" in source
+
+
+def test_each_accepted_vicon_sample_reaches_the_ds_and_the_ik_as_the_target_and_its_twist(default_ds):
+    loop = GraspLoop(*_parts(default_ds))
+    p, q_WO = _bottle_for(np.zeros(3))
+    v = np.array([0.0, 0.1, 0.0])
+    for i in range(30):
+        now = T0 + i * 0.01
+        result = loop.on_vicon(now, "map", now, p + v * (i * 0.01), q_WO)
+    np.testing.assert_array_equal(loop.ds.target[0], result.p_grasp_base)
+    np.testing.assert_array_equal(loop.ds.target[1], result.q_grasp_base)
+    assert loop.ds.input_ages_s(now) == pytest.approx({"target": 0.0, "target_twist": 0.0, "ee_pose": np.inf})
+    np.testing.assert_array_equal(loop.ds._target_twist[0], result.v_grasp_base)
+    assert loop.ik.input_ages_s(now)["target"] == 0.0
+    gate = loop.ik.grasp_gate(now)
+    assert gate["target_age_s"] == 0.0 and gate["target_at_rest"] is False  # moving at 10 cm/s, fresh
+    assert gate["target_speed_m_s_rad_s"] == pytest.approx((float(np.linalg.norm(result.v_grasp_base)),
+                                                           float(np.linalg.norm(result.omega_grasp_base))))
+    assert loop.ik.rejected["target"] == 0 and loop.ds.rejected["target"] == 0
+
+
+def test_a_vicon_sample_in_another_frame_reaches_neither_the_ds_nor_the_ik(default_ds):
+    loop = GraspLoop(*_parts(default_ds))
+    p, q_WO = _bottle_for(np.zeros(3))
+    result = loop.on_vicon(T0, "world", T0, p, q_WO)
+    assert not result.accepted and result.reason.value == "wrong_frame"
+    assert loop.ds.target is None and loop.ik.input_ages_s(T0)["target"] == np.inf
+
+
+def test_the_composed_loop_closes_the_gripper_at_a_still_bottle_within_reach(default_ds):
+    target, ds, ik = _parts(default_ds)
+    loop = GraspLoop(target, ds, ik)
+    p, q_WO = _bottle_for(np.zeros(3))  # the grasp pose at the start TCP: converged from the first tick
+    q = np.array(DEFAULT_INITIAL_POSITIONS_RAD)
+    closed_at = None
+    for i in range(1000):
+        now = T0 + i * DT
+        loop.on_joint_state(now, list(UR_JOINT_NAMES), q.tolist(), now)
+        if i % VICON_EVERY == 0:
+            loop.on_vicon(now, "map", now, p, q_WO)
+        loop.tick(now)
+        q = q + loop.ik.last_qdot_model * DT
+        if loop.ik.gripper_close_requests:
+            closed_at = now
+            break
+    assert closed_at is not None, loop.reason
+    assert closed_at - T0 >= ik.config.grasp_dwell_s  # after the dwell at the grasp pose
