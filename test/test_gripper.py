@@ -276,3 +276,62 @@ def test_async_gripper_turns_a_non_blocking_backend_that_raises_into_a_failed_re
     g = AsyncGripper(Raising())
     g.request_close()
     assert g.poll() == GripperResult(False, "gripper raiser: RuntimeError: boom")
+
+
+def test_the_topic_backend_resends_every_fifth_of_a_second_by_default():
+    assert TopicGripper(lambda v: None).resend_period_s == 0.2
+
+
+def test_activate_without_an_activate_method_answers_at_once_on_the_callers_thread():
+    import threading
+
+    class NoActivate:
+        blocking = True  # a blocking backend: its commands go to the worker, this answer does not
+
+        def __init__(self):
+            self.asked_from = []
+
+        @property
+        def name(self):
+            self.asked_from.append(threading.current_thread())
+            return "plain"
+
+        def close(self):
+            return GripperResult(True, "closed")
+
+        def open(self):
+            return GripperResult(True, "opened")
+
+    backend = NoActivate()
+    g = AsyncGripper(backend)
+    backend.asked_from.clear()
+    g.request_activate()
+    assert g.poll() == GripperResult(True, "gripper plain: nothing to activate")
+    assert backend.asked_from == [threading.current_thread()]
+    g.shutdown()
+
+
+def test_shutdown_does_not_wait_for_a_hung_command_and_drops_a_queued_one():
+    import threading
+
+    release, opened = threading.Event(), threading.Event()
+
+    class Hung:
+        name, blocking = "hung", True
+
+        def close(self):
+            release.wait(10.0)
+            return GripperResult(True, "closed", True)
+
+        def open(self):
+            opened.set()
+            return GripperResult(True, "opened")
+
+    g = AsyncGripper(Hung())
+    g.request_close()  # runs on the worker, blocked
+    g.request_open()  # queued behind it
+    done = threading.Event()
+    threading.Thread(target=lambda: (g.shutdown(), done.set()), daemon=True).start()
+    assert done.wait(5.0)  # shutdown returned while the close still hangs
+    release.set()
+    assert not opened.wait(0.5)  # the queued open was cancelled

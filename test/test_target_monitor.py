@@ -235,3 +235,11 @@ def test_a_prediction_starts_just_after_after_s_and_ends_at_the_horizon():
     assert step.state is State.TRACKING and step.prediction is not None and mon.extrapolations == 1
     mon.step(t + 0.2)
     assert mon.extrapolations == 1  # one dropout, one count
+
+
+def test_a_reconfigure_ends_an_extrapolation_in_progress():
+    mon = _monitor()
+    t = _feed(mon, np.array([0.2, 0.0, 0.0]), duration_s=0.3)
+    assert mon.step(t + 0.1).prediction is not None and mon.extrapolating
+    mon.reconfigure(TrackerConfig(), TIMEOUT_S, EXTRA)
+    assert mon.extrapolating is False
