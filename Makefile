@@ -69,7 +69,8 @@ grasp-bench: $(STAMP)
 	$(PY) benchmarks/grasp_bench.py $(GRASP_BENCH_ARGS)
 
 # Mutation testing (mutmut) of control/ and core/ against the fast fake-clock unit tests; writes docs/testing.md.
-# Not part of `make test`: one worker at nice 15, about an hour per package. MUTATION_ARGS="--only control".
+# Not part of `make test`: one worker at nice 15, slow (docs/testing.md has the run times). MUTATION_ARGS="--only control",
+# "--deadline 12:45" (stop then and report what was checked), "--keep" (re-run changed files and survivors only).
 MUTATION_ARGS ?=
 mutation: $(STAMP)
 	$(PY) scripts/mutation.py $(MUTATION_ARGS)
