@@ -70,7 +70,7 @@ grasp-bench: $(STAMP)
 
 # Mutation testing (mutmut) of control/ and core/ against the fast fake-clock unit tests; writes docs/testing.md.
 # Not part of `make test`: one worker at nice 15, slow (docs/testing.md has the run times). MUTATION_ARGS="--only control",
-# "--deadline 12:45" (stop then and report what was checked), "--keep" (re-run changed files and survivors only).
+# "--deadline 12:45" (stop then and report what was checked), "--keep" (re-run only changed files and mutants not caught).
 MUTATION_ARGS ?=
 mutation: $(STAMP)
 	$(PY) scripts/mutation.py $(MUTATION_ARGS)
