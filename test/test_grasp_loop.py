@@ -285,3 +285,45 @@ def test_the_composed_loop_closes_the_gripper_at_a_still_bottle_within_reach(def
             break
     assert closed_at is not None, loop.reason
     assert closed_at - T0 >= ik.config.grasp_dwell_s  # after the dwell at the grasp pose
+
+
+def test_a_tick_reports_the_command_state_reason_twist_pose_and_each_parts_output(default_ds):
+    loop = GraspLoop(*_parts(default_ds))
+    p, q_WO = _bottle_for(np.array([0.05, 0.0, 0.0]))
+    q = np.array(DEFAULT_INITIAL_POSITIONS_RAD)
+    assert loop.ever_moved is False
+    out = loop.tick(T0)  # nothing received yet
+    assert out.ee_pose is None and loop.ever_moved is False
+    for i in range(200):
+        now = T0 + i * DT
+        loop.on_joint_state(now, list(UR_JOINT_NAMES), q.tolist(), now)
+        if i % VICON_EVERY == 0:
+            loop.on_vicon(now, "map", now, p, q_WO)
+        out = loop.tick(now)
+        q = q + loop.ik.last_qdot_model * DT
+    assert out.state is State.TRACKING and loop.ever_moved is True
+    np.testing.assert_array_equal(out.command, out.ik.command)
+    assert (out.state, out.reason) == merge_status(out.ik, out.ds) == (loop.state, loop.reason)
+    np.testing.assert_array_equal(out.twist_base, out.ds.twist_base)
+    assert out.ds.state is State.TRACKING and np.linalg.norm(out.twist_base[:3]) > 0.0
+    np.testing.assert_array_equal(out.ee_pose[0], loop.ik.ee_pose[0])
+    loop.on_source_fault("2 publishers on /vicon: /a, /b")
+    out = loop.tick(now + DT)
+    assert out.state is State.FAULT and out.reason == "2 publishers on /vicon: /a, /b"
+    assert loop.ever_moved is True  # it moved once: that stays
+
+
+def test_a_bridged_dropout_hands_the_predicted_twist_to_the_ik_on_the_loops_clock(default_ds):
+    loop = GraspLoop(*_parts(default_ds))
+    p, q_WO = _bottle_for(np.zeros(3))
+    v = np.array([0.0, 0.1, 0.0])
+    for i in range(60):
+        now = T0 + i * 0.01
+        loop.on_vicon(now, "map", now, p + v * (i * 0.01), q_WO)
+        loop.tick(now)
+    later = now + 30 * DT
+    for k in range(1, 31):
+        loop.tick(now + k * DT)
+    gate = loop.ik.grasp_gate(later)
+    assert gate["target_at_rest"] is False  # the predicted twist is fresh: 10 cm/s is not at rest
+    assert gate["target_speed_m_s_rad_s"][0] == pytest.approx(0.1, rel=0.2)
