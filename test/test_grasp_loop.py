@@ -327,3 +327,8 @@ def test_a_bridged_dropout_hands_the_predicted_twist_to_the_ik_on_the_loops_cloc
     gate = loop.ik.grasp_gate(later)
     assert gate["target_at_rest"] is False  # the predicted twist is fresh: 10 cm/s is not at rest
     assert gate["target_speed_m_s_rad_s"][0] == pytest.approx(0.1, rel=0.2)
+
+
+def test_a_new_loop_waits_for_a_target(default_ds):
+    loop = GraspLoop(*_parts(default_ds))
+    assert (loop.state, loop.reason, loop.ever_moved) == (State.WAITING_FOR_TARGET, "no target received yet", False)

@@ -243,3 +243,21 @@ def test_a_reconfigure_ends_an_extrapolation_in_progress():
     assert mon.step(t + 0.1).prediction is not None and mon.extrapolating
     mon.reconfigure(TrackerConfig(), TIMEOUT_S, EXTRA)
     assert mon.extrapolating is False
+
+
+def test_the_monitor_uses_its_configuration_and_starts_waiting_not_extrapolating():
+    mon = TargetMonitor(TrackerConfig(expected_frame_id="world"), TIMEOUT_S, EXTRA)
+    assert (mon.state, mon.extrapolating, mon.extrapolations, mon.source_fault) == (
+        State.WAITING_FOR_TARGET, False, 0, "")
+    assert mon.stale_after_s() == TIMEOUT_S  # no twist yet: nothing to extrapolate
+    assert mon.on_pose(T0, "world", T0, P0, Q_I).accepted
+    assert mon.on_pose(T0 + DT, "map", T0 + DT, P0, Q_I).reason.value == "wrong_frame"
+
+
+def test_after_a_fault_nothing_is_left_to_extrapolate_from():
+    mon = _monitor()
+    t = _feed(mon, np.array([0.2, 0.0, 0.0]), duration_s=0.3)
+    assert mon.stale_after_s() == pytest.approx(TIMEOUT_S + EXTRA.horizon_s)
+    mon.source_fault = "2 publishers on /vicon: /a, /b"
+    mon.step(t + DT)
+    assert mon.stale_after_s() == TIMEOUT_S and mon.extrapolating is False
