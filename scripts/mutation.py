@@ -231,7 +231,8 @@ def write_report(out_path: Path, mutants: list[Mutant], runs: list[dict],
         "",
     ]
     for r in runs:
-        stop = "; **stopped at the deadline**" if r.get("stopped_at_deadline") else ""
+        stop = ("; **stopped at the deadline**" if r.get("stopped_at_deadline")
+                else "; **stopped by hand**" if r.get("stopped_by_hand") else "")
         changed = r.get("changed_files") or []
         lines.append(f"- {r['package']}/, {r.get('mode', '')}{stop}: {r['started']} – {r.get('finished', '?')} "
                      f"({r.get('minutes', '?')} min), code at {r['commit']}"
@@ -335,20 +336,27 @@ def run_package(package: str, names: list[str], deadline: datetime.datetime | No
     t0 = time.monotonic()
     proc = subprocess.Popen([sys.executable, "-m", "mutmut", "run", "--max-children", "1", *names], cwd=ROOT,
                             env=env, preexec_fn=lambda: os.nice(15))
-    while proc.poll() is None:
-        if deadline is not None and datetime.datetime.now(datetime.UTC) >= deadline:
-            record["stopped_at_deadline"] = True
-            proc.send_signal(signal.SIGINT)  # mutmut stops its worker; every verdict so far is saved
-            try:
-                proc.wait(60)
-            except subprocess.TimeoutExpired:
-                proc.terminate()
-                proc.wait(30)
-            break
-        time.sleep(1.0)
+    def stop() -> None:
+        proc.send_signal(signal.SIGINT)  # mutmut stops its worker; every verdict so far is saved
+        try:
+            proc.wait(60)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            proc.wait(30)
+
+    try:
+        while proc.poll() is None:
+            if deadline is not None and datetime.datetime.now(datetime.UTC) >= deadline:
+                record["stopped_at_deadline"] = True
+                stop()
+                break
+            time.sleep(1.0)
+    except KeyboardInterrupt:  # stopped by hand: record what it covered all the same
+        record["stopped_by_hand"] = True
+        stop()
     record["minutes"] = round((time.monotonic() - t0) / 60.0, 1)
     record["finished"] = _now()
-    if proc.returncode not in (0, None) and not record["stopped_at_deadline"]:
+    if proc.returncode not in (0, None) and not (record["stopped_at_deadline"] or record.get("stopped_by_hand")):
         raise SystemExit(f"mutmut run for {package}/ exited {proc.returncode}")
     return record
 
@@ -396,7 +404,7 @@ def main() -> int:
             runs.append(record)
             (ROOT / "mutants").mkdir(exist_ok=True)
             RUNS_FILE.write_text(json.dumps(runs, indent=1))
-            if record["stopped_at_deadline"]:
+            if record["stopped_at_deadline"] or record.get("stopped_by_hand"):
                 break
     runs = json.loads(RUNS_FILE.read_text()) if RUNS_FILE.exists() else []
     scores, survivors = write_report(args.out, read_results(), runs, args.only)
