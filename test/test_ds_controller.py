@@ -293,18 +293,18 @@ def test_a_stale_target_twist_does_not_hold_the_standoff(default_ds):
     assert c.standoff_now_m == 0.0  # rested, so shrunk (at 0.05 m/s after the 0.3 s hold)
 
 
-def test_the_window_speed_needs_two_samples_and_is_the_distance_over_the_window(default_ds):
+def test_the_window_speed_needs_two_samples_and_a_filling_window_counts_as_half_a_window(default_ds):
     c = DsController(default_ds, DsConfig(standoff_hold_s=0.3))
     assert c.target_window_speed_m_s() == (0.0, 0.0)
     c.on_target(1.0, "base_link", P_G, Q_G)
     assert c.target_window_speed_m_s() == (0.0, 0.0)
     c.on_target(1.1, "base_link", P_G + np.array([0.006, 0.0, 0.0]), Q_G)
     speed, span = c.target_window_speed_m_s()
-    assert speed == pytest.approx(0.006 / 0.3) and span == pytest.approx(0.1)
+    assert speed == pytest.approx(0.006 / 0.15) and span == pytest.approx(0.1)  # 0.1 s < half the window
     short = DsController(default_ds, DsConfig(standoff_hold_s=0.02))  # the window is at least 0.1 s
     short.on_target(1.0, "base_link", P_G, Q_G)
-    short.on_target(1.05, "base_link", P_G + np.array([0.006, 0.0, 0.0]), Q_G)
-    assert short.target_window_speed_m_s()[0] == pytest.approx(0.006 / 0.1)
+    short.on_target(1.07, "base_link", P_G + np.array([0.007, 0.0, 0.0]), Q_G)
+    assert short.target_window_speed_m_s()[0] == pytest.approx(0.007 / 0.07)
 
 
 @pytest.mark.parametrize("compiled", [True, False])
@@ -378,7 +378,7 @@ def test_the_window_keeps_samples_at_the_same_time_and_starts_over_when_the_cloc
     c.on_target(1.0, "base_link", P_G, Q_G)
     c.on_target(1.1, "base_link", P_G + dx, Q_G)
     c.on_target(1.1, "base_link", P_G + dx, Q_G)  # a second sample at the same time
-    assert c.target_window_speed_m_s()[0] == pytest.approx(0.009 / 0.3)
+    assert c.target_window_speed_m_s()[0] == pytest.approx(0.009 / 0.15)  # over half the (filling) window
     c.on_target(0.5, "base_link", P_G + dx, Q_G)  # the clock went back
     assert c.target_window_speed_m_s() == (0.0, 0.0)
 

@@ -270,10 +270,10 @@ def test_a_vicon_sample_in_another_frame_reaches_neither_the_ds_nor_the_ik(defau
 def test_the_composed_loop_closes_the_gripper_at_a_still_bottle_within_reach(default_ds):
     target, ds, ik = _parts(default_ds)
     loop = GraspLoop(target, ds, ik)
-    p, q_WO = _bottle_for(np.zeros(3))  # the grasp pose at the start TCP: converged from the first tick
+    p, q_WO = _bottle_for(np.zeros(3))  # the grasp position at the start TCP (the symmetric grasp may turn it)
     q = np.array(DEFAULT_INITIAL_POSITIONS_RAD)
     closed_at = None
-    for i in range(1000):
+    for i in range(3000):
         now = T0 + i * DT
         loop.on_joint_state(now, list(UR_JOINT_NAMES), q.tolist(), now)
         if i % VICON_EVERY == 0:

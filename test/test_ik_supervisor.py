@@ -325,6 +325,27 @@ def test_a_reconfigured_grasp_dwell_sets_when_the_gripper_closes(kin, dwell_s):
     assert entry[0] - t_in == pytest.approx(dwell_s + DT, abs=2 * DT)
 
 
+@pytest.mark.parametrize("smoothing_s", [0.1, 0.0])
+def test_vicon_noise_on_a_still_target_does_not_restart_the_dwell_of_the_smoothed_gate(kin, smoothing_s):
+    """2 mm per axis and 0.01 rad of noise (grasp_sim's noisy scenario) on a target the TCP sits at: judged
+    against the raw samples 5 mm is left in ~20 % of them and the 0.3 s dwell never completes."""
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=0.3, grasp_target_smoothing_s=smoothing_s)
+    p, q = arm.tcp()
+    arm.twist = np.zeros(6)
+    rng = np.random.default_rng(2)
+    closed_at = None
+    for k in range(1500):  # 3 s, a new noisy sample every 5 ms (200 Hz)
+        if k % 5 == 0 or arm.target is None:
+            noise_q = quat.exp(0.5 * 0.01 * rng.standard_normal(3))
+            arm.target = (p + 0.002 * rng.standard_normal(3), quat.mul(noise_q, q))
+        if arm.cycle()[2] is State.GRASPED and closed_at is None:
+            closed_at = arm.t - T0
+    if smoothing_s > 0.0:
+        assert closed_at is not None and closed_at < 1.0
+    else:
+        assert closed_at is None
+
+
 def test_a_target_in_motion_never_triggers_the_close(kin):
     arm = Arm(kin, resume_after_s=0.0)
     converge_target(arm)
@@ -703,7 +724,7 @@ def test_link_clearance_settings_points_and_their_checks(kin):
     from coupled_ds_ros.control.link_clearance import LinkClearance, LinkPoint
 
     lc = LinkClearance(kin)
-    assert (lc.table_z_m, lc.clearance_m, lc.margin_m) == (0.0, 0.02, 0.03)
+    assert (lc.table_z_m, lc.clearance_m, lc.margin_m) == (0.0, 0.005, 0.005)
     for margin in (0.0, -0.01):
         with pytest.raises(ValueError, match=f"^link clearance margin_m must be > 0 m, got {margin}$"):
             LinkClearance(kin, margin_m=margin)
@@ -756,26 +777,27 @@ def test_a_new_arm_model_keeps_the_ik_limits_and_measures_the_tcp_with_the_new_m
 
 
 def test_reconfigure_applies_new_limits_follow_timeout_and_link_clearance_without_a_jump(kin):
-    arm = Arm(kin, resume_after_s=0.0)
+    arm = Arm(kin, resume_after_s=0.0, workspace=Workspace(link_clearance_enabled=False))
     arm.twist = 50 * TWIST
     arm.cycle(100)
     sup = arm.sup
     before = arm.commands[-1].copy()
     assert sup.clearance is None
     ws = Workspace(link_clearance_enabled=True)
-    new_dls = DlsConfig(joint_speed_limit_rad_s=1.0, joint_accel_limit_rad_s2=5.0)
+    new_dls = DlsConfig(joint_speed_limit_rad_s=1.2, joint_accel_limit_rad_s2=5.0)
     sup.reconfigure(IkConfig(**{**vars(sup.config), "follow_timeout_s": 0.7}), new_dls, ws)
     assert sup.follow.timeout_s == 0.7
     assert sup.clearance is not None and sup.clearance.points == 9
     assert sup.workspace is ws and sup.controller.config == new_dls
     arm.cycle()
-    assert np.abs(arm.commands[-1] - before).max() <= 5.0 * DT * 1.0001  # continues from the last command
+    assert np.abs(arm.commands[-1]).max() == pytest.approx(1.2)  # the new speed limit at once (one factor)
+    assert np.abs(arm.commands[-1] - before).max() <= 0.3 + 1e-9  # from the last command, not from rest
     arm.cycle(300)
-    assert np.abs(arm.commands[-1]).max() == pytest.approx(1.0)
+    assert np.abs(arm.commands[-1]).max() == pytest.approx(1.2)
     same = sup.controller
     sup.reconfigure(sup.config, new_dls, ws)  # nothing changed: the limiter and the clearance stay
     assert sup.controller is same
-    sup.reconfigure(sup.config, new_dls, Workspace())
+    sup.reconfigure(sup.config, new_dls, Workspace(link_clearance_enabled=False))
     assert sup.clearance is None
 
 
@@ -893,14 +915,16 @@ def test_link_heights_are_above_the_table_plane_and_integer_joint_positions_work
     fresh = LinkClearance(kin)
     assert fresh.limited_points == 0 and fresh.lowest_m == np.inf  # before the first call
     q_int = [-1, -3, 3, 2, 0, -4]
-    on_floor, raised = LinkClearance(kin, table_z_m=0.0), LinkClearance(kin, table_z_m=0.12)
+    on_floor = LinkClearance(kin, table_z_m=0.0, clearance_m=0.02, margin_m=0.03)
+    raised = LinkClearance(kin, table_z_m=0.12, clearance_m=0.02, margin_m=0.03)
     np.testing.assert_allclose(raised.heights_m(q_int), on_floor.heights_m(np.array(q_int, float)) - 0.12)
     down = [0.0, -0.5, 0.0, 0.0, 0.0, 0.0]
     limited = raised.limit(q_int, down)
     assert raised.limited_points >= 1
     np.testing.assert_allclose(limited, raised.limit(np.array(q_int, float), down))
     # one point only, and it is low: its downward motion is scaled
-    elbow = LinkClearance(kin, points=(LinkPoint("upper_arm_link", (-0.425, 0.0, 0.04), 0.06),))
+    elbow = LinkClearance(kin, clearance_m=0.02, margin_m=0.03,
+                          points=(LinkPoint("upper_arm_link", (-0.425, 0.0, 0.04), 0.06),))
     assert elbow.points == 1 and elbow.heights_m(Q_FOLDED)[0] < 0.05
     assert not np.allclose(elbow.limit(Q_FOLDED, down), down) and elbow.limited_points == 1
 
@@ -1036,3 +1060,15 @@ def test_bad_workspaces_are_refused_naming_the_problem():
     with pytest.raises(ValueError, match=r"base_radius_m must be in \[0, reach_m\), got 1.0 m"):
         Workspace(base_radius_m=1.0)
     assert Workspace(base_radius_m=0.0).outside(np.array([0.0, 0.0, 0.5])) is None
+
+
+def test_a_command_never_exceeds_the_joint_speed_limit_even_after_one_above_it(kin):
+    """The acceleration step continues from the previous command: one above the limit (a correction after the
+    DLS, a restart from measured velocities) must not carry over into what is sent."""
+    arm = Arm(kin, resume_after_s=0.0, dls=DlsConfig(joint_speed_limit_rad_s=1.5, joint_accel_limit_rad_s2=10.0))
+    arm.cycle(5)
+    arm.twist = kin.jacobian(arm.q) @ np.array([0.0, 0.0, 0.0, 1.5, 0.0, 0.0])  # wrist 1 at its limit
+    arm.sup.controller.qdot_prev_rad_s = np.array([0.0, 0.0, 0.0, 1.6, 0.0, 0.0])  # above it
+    for _ in range(20):
+        arm.cycle()
+        assert float(np.abs(arm.history[-1][1]).max()) <= 1.5 + 1e-9
