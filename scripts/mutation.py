@@ -337,12 +337,17 @@ def run_package(package: str, names: list[str], deadline: datetime.datetime | No
     proc = subprocess.Popen([sys.executable, "-m", "mutmut", "run", "--max-children", "1", *names], cwd=ROOT,
                             env=env, preexec_fn=lambda: os.nice(15))
     def stop() -> None:
-        proc.send_signal(signal.SIGINT)  # mutmut stops its worker; every verdict so far is saved
+        proc.terminate()  # every verdict so far is saved (mutmut writes each as it comes; SIGINT may be ignored)
         try:
-            proc.wait(60)
-        except subprocess.TimeoutExpired:
-            proc.terminate()
             proc.wait(30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(30)
+
+    def by_hand(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, by_hand)  # `kill` of this script: stop mutmut, record the run
 
     try:
         while proc.poll() is None:
@@ -351,7 +356,7 @@ def run_package(package: str, names: list[str], deadline: datetime.datetime | No
                 stop()
                 break
             time.sleep(1.0)
-    except KeyboardInterrupt:  # stopped by hand: record what it covered all the same
+    except KeyboardInterrupt:  # stopped by hand (Ctrl-C, kill): record what it covered all the same
         record["stopped_by_hand"] = True
         stop()
     record["minutes"] = round((time.monotonic() - t0) / 60.0, 1)
