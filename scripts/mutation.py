@@ -237,7 +237,10 @@ def write_report(out_path: Path, mutants: list[Mutant], runs: list[dict],
         lines.append(f"- {r['package']}/, {r.get('mode', '')}{stop}: {r['started']} – {r.get('finished', '?')} "
                      f"({r.get('minutes', '?')} min), code at {r['commit']}"
                      + (f"; changed files: {', '.join(f'`{c}`' for c in changed)}" if changed else "") + ".")
-        lines.append(f"  `{r['command']}`")
+        jit = r.get("NUMBA_DISABLE_JIT")
+        numba = "" if jit is None else (f" (NUMBA_DISABLE_JIT={jit or 'unset'}: the numba kernels ran "
+                                        f"{'as Python' if jit not in ('', '0') else 'compiled'})")
+        lines.append(f"  `{r['command']}`{numba}")
     if not runs:
         lines.append("- none recorded")
     lines.append("")
@@ -327,7 +330,8 @@ def run_package(package: str, names: list[str], deadline: datetime.datetime | No
         prefix = f"{MODEL_ENV}={Path(env[MODEL_ENV]).relative_to(ROOT)} "
     shown = " ".join(f"'{n}'" for n in names[:3]) + (f" … ({len(names)} names)" if len(names) > 3 else "")
     record = {"package": package, "command": f"{prefix}nice -n 15 python -m mutmut run --max-children 1 {shown}",
-              "commit": git("rev-parse", "--short", "HEAD"), "started": _now(), "stopped_at_deadline": False}
+              "commit": git("rev-parse", "--short", "HEAD"), "started": _now(), "stopped_at_deadline": False,
+              "NUMBA_DISABLE_JIT": env.get("NUMBA_DISABLE_JIT", "")}
     print("mutation:", record["command"], flush=True)
     snapshot = json.loads(SNAPSHOT_FILE.read_text()) if SNAPSHOT_FILE.exists() else {}
     snapshot.update(source_hashes(package))
