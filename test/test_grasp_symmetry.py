@@ -235,3 +235,16 @@ def test_random_poses_keep_the_axis_in_the_grasp_frame_and_unit_quaternions_and_
         spun = quat.mul(q_bO, axis_rotation(Z, rng.uniform(-math.pi, math.pi)))
         _, q_G2 = chooser.choose(p, spun)
         assert quat.distance(q_G2, q_G) < 1e-6
+
+
+def test_nearest_grasp_places_the_grasp_offset_with_the_chosen_member():
+    offset = RigidTransform(np.array([0.02, -0.01, 0.15]), np.array(DEFAULT_GRASP_QUAT_WXYZ))
+    p_bO = np.array([0.4, 0.1, 0.2])
+    for axis in (Z, None):
+        p_G, q_G = nearest_grasp(p_bO, _yaw(0.7), offset, axis, _yaw(-1.0))
+        q_member = quat.mul(q_G, quat.conj(offset.q))  # the object orientation of the member chosen
+        expected_p, expected_q = compose_grasp_pose(RigidTransform.identity(), p_bO, q_member, offset)
+        np.testing.assert_allclose(p_G, expected_p, atol=1e-12)
+        np.testing.assert_allclose(q_G, expected_q, atol=1e-12)
+    p_list, _ = nearest_grasp([0, 0, 0], [1, 0, 0, 0], offset, Z, [1, 0, 0, 0])  # lists of integers too
+    np.testing.assert_allclose(np.linalg.norm(p_list), np.linalg.norm(offset.p))

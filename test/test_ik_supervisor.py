@@ -1072,3 +1072,12 @@ def test_a_command_never_exceeds_the_joint_speed_limit_even_after_one_above_it(k
     for _ in range(20):
         arm.cycle()
         assert float(np.abs(arm.history[-1][1]).max()) <= 1.5 + 1e-9
+
+
+def test_the_lowest_housing_is_reported_with_its_link(kin):
+    from coupled_ds_ros.control.link_clearance import LinkClearance
+
+    lc = LinkClearance(kin)
+    h = lc.heights_m(Q_FOLDED)
+    height, link = lc.lowest(Q_FOLDED)
+    assert height == pytest.approx(h.min()) and link == lc.link_names[int(np.argmin(h))] == "upper_arm_link"
