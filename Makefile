@@ -22,14 +22,15 @@ FAULT_ARGS ?=
 ENV_VARS := AMENT_PREFIX_PATH RMW_IMPLEMENTATION ROS_AUTOMATIC_DISCOVERY_RANGE ROS_DOMAIN_ID ROS_HOME ROS_LOG_DIR \
 	MPLBACKEND NUMBA_CACHE_DIR
 
-.PHONY: setup demo test lint bench faults grasp-bench clean env
+.PHONY: setup demo test lint bench faults grasp-bench mutation clean env
 
 setup: $(STAMP)
 
-$(STAMP): requirements.txt benchmarks/requirements.txt setup.py package.xml $(wildcard interfaces/*/msg/*.msg)
+$(STAMP): requirements.txt benchmarks/requirements.txt requirements-dev.txt setup.py package.xml \
+	$(wildcard interfaces/*/msg/*.msg)
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip 'setuptools<80' wheel
-	$(PY) -m pip install -q -r requirements.txt -r benchmarks/requirements.txt
+	$(PY) -m pip install -q -r requirements.txt -r benchmarks/requirements.txt -r requirements-dev.txt
 	$(PY) -m pip install -q --no-build-isolation --no-deps -e .
 	$(PY) scripts/ament_dev_install.py $(VENV)
 	# ros2cli and launch from their Jazzy sources (not on PyPI), where ../shared has them (dev machines, CI)
@@ -68,9 +69,16 @@ faults: $(STAMP)
 grasp-bench: $(STAMP)
 	$(PY) benchmarks/grasp_bench.py $(GRASP_BENCH_ARGS)
 
+# Mutation testing (mutmut) of control/ and core/ against the fast fake-clock unit tests; writes docs/testing.md.
+# Not part of `make test`: one worker at nice 15, slow (docs/testing.md has the run times). MUTATION_ARGS="--only control",
+# "--deadline 12:45" (stop then and report what was checked), "--keep" (re-run only changed files and mutants not caught).
+MUTATION_ARGS ?=
+mutation: $(STAMP)
+	$(PY) scripts/mutation.py $(MUTATION_ARGS)
+
 # The environment every target runs in (what `source setup.bash` gives a shell), one KEY=value a line.
 env:
 	@for v in $(ENV_VARS); do echo "$$v=$${!v}"; done
 
 clean:
-	rm -rf build install log out .ros .cache .pytest_cache
+	rm -rf build install log out .ros .cache .pytest_cache mutants

@@ -73,3 +73,39 @@ def test_invalid_tolerances_are_refused():
         ConvergenceMonitor(0.01, 0.1, -1.0)
     with pytest.raises(ValueError, match="position_tolerance_m"):
         ConvergenceMonitor(float("nan"), 0.1, 0.1)
+
+
+
+def test_the_dwell_elapsed_is_the_time_within_tolerance_and_zero_outside():
+    m = monitor(dwell_s=1.0)
+    assert m.dwell_elapsed_s(5.0) == 0.0
+    m.update_errors(2.0, 0.0, 0.0)
+    assert m.dwell_elapsed_s(2.5) == 0.5
+    assert m.dwell_elapsed_s(1.0) == 0.0  # before it started: not negative
+    m.update_errors(2.6, 1.0, 0.0)  # outside
+    assert m.dwell_elapsed_s(3.0) == 0.0
+
+
+def test_rearm_allows_exactly_one_more_close():
+    m = monitor(dwell_s=0.0)
+    assert m.update_errors(0.0, 0.0, 0.0) is True and m.fired is True
+    m.rearm()
+    assert m.fired is False and not m.within
+    assert m.update_errors(0.1, 0.0, 0.0) is True
+    assert m.update_errors(0.2, 0.0, 0.0) is False
+
+
+def test_a_repeated_timestamp_does_not_restart_the_dwell_but_an_earlier_one_does():
+    m = monitor(dwell_s=0.3)
+    assert feed(m, [0.0, 0.1, 0.1, 0.2]) == [False] * 4
+    assert m.update_errors(0.3, 0.0, 0.0) is True  # 0.3 s since 0.0: the repeated 0.1 changed nothing
+    m = monitor(dwell_s=0.3)
+    feed(m, [0.0, 0.2, 0.1])  # time went back at 0.1: the dwell starts there
+    assert m.update_errors(0.3, 0.0, 0.0) is False and m.update_errors(0.4, 0.0, 0.0) is True
+
+
+def test_errors_exactly_at_the_tolerances_are_within():
+    m = ConvergenceMonitor(position_tolerance_m=0.01, orientation_tolerance_rad=0.1, dwell_s=0.0)
+    assert m.update_errors(0.0, 0.01, 0.1) is True
+    m = ConvergenceMonitor(position_tolerance_m=0.01, orientation_tolerance_rad=0.1, dwell_s=0.0)
+    assert m.update_errors(0.0, 0.0100001, 0.0) is False and m.update_errors(0.0, 0.0, 0.1000001) is False

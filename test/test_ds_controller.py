@@ -196,3 +196,231 @@ def test_no_standoff_for_a_target_at_rest_or_when_turned_off(default_ds):
         feed(c, 0.0, P_G, Q_G, v_G=v, w_G=np.zeros(3))
         c.step(0.0)
         assert c.standoff_now_m == 0.0
+
+
+# ------------------------------------------------------------------ diagnostics and in-process inputs
+
+
+def test_a_measured_tcp_pose_is_stored_as_given_and_a_non_finite_one_is_refused(ctrl):
+    p, q = P_G + 0.1, Q_G.copy()
+    assert ctrl.on_measured_ee_pose(1.0, p, q) is None
+    assert ctrl.ee_pose[0] is p and ctrl.ee_pose[1] is q  # FK output: no copy, no check beyond finiteness
+    assert ctrl.input_ages_s(1.25)["ee_pose"] == pytest.approx(0.25)
+    for bad_p, bad_q in ((np.array([np.nan, 0.0, 0.0]), Q_G), (P_G, np.array([np.inf, 0.0, 0.0, 0.0]))):
+        assert ctrl.on_measured_ee_pose(2.0, bad_p, bad_q) == "non-finite"
+    assert ctrl.rejected == {"target": 0, "target_twist": 0, "ee_pose": 2}
+    assert ctrl.ee_pose[0] is p  # the last good pose is kept, with its receipt time
+    assert ctrl.input_ages_s(2.0)["ee_pose"] == pytest.approx(1.0)
+
+
+def test_a_checked_target_that_is_not_finite_is_counted_and_refused(ctrl):
+    assert ctrl.on_target(0.0, "", np.array([np.nan, 0.0, 0.0]), Q_G, checked=True) == "non-finite"
+    assert ctrl.on_target(0.0, "", P_G, np.array([1.0, np.inf, 0.0, 0.0]), checked=True) == "non-finite"
+    assert ctrl.rejected == {"target": 2, "target_twist": 0, "ee_pose": 0}
+    assert ctrl.target is None
+    assert ctrl.on_target(0.0, "", P_G, Q_G, checked=True) is None  # the frame is not checked
+    np.testing.assert_array_equal(ctrl.target[0], P_G)
+
+
+def test_inputs_are_fresh_only_while_both_poses_are_within_their_timeouts(ctrl):
+    c = ctrl.config
+    assert not ctrl.inputs_fresh(0.0)
+    feed(ctrl, 0.0, P_G + 0.1, Q_G)
+    assert ctrl.inputs_fresh(0.0)
+    assert ctrl.inputs_fresh(c.ee_pose_timeout_s)  # at the timeout: still fresh
+    assert not ctrl.inputs_fresh(c.ee_pose_timeout_s + DT)  # the TCP pose went stale
+    ctrl.on_ee_pose(c.target_timeout_s, "base_link", P_G + 0.1, Q_G)
+    assert ctrl.inputs_fresh(c.target_timeout_s)
+    assert not ctrl.inputs_fresh(c.target_timeout_s + DT)  # now the target did
+    ctrl.on_measured_ee_pose(c.target_timeout_s + DT, P_G + 0.1, Q_G)
+    assert not ctrl.inputs_fresh(c.target_timeout_s + DT)
+
+
+def test_input_ages_are_the_seconds_since_each_input_was_accepted(ctrl):
+    assert ctrl.input_ages_s(5.0) == {"target": np.inf, "target_twist": np.inf, "ee_pose": np.inf}
+    ctrl.on_target(1.0, "base_link", P_G, Q_G)
+    ctrl.on_target_twist(2.0, "base_link", np.zeros(3), np.zeros(3))
+    ctrl.on_ee_pose(3.0, "base_link", P_G, Q_G)
+    assert ctrl.input_ages_s(5.0) == pytest.approx({"target": 4.0, "target_twist": 3.0, "ee_pose": 2.0})
+
+
+def test_every_held_output_is_a_six_vector_of_zeros(ctrl):
+    out = ctrl.step(0.0)
+    assert out.twist_base.shape == (6,) and not np.any(out.twist_base)
+    assert out.reason == "no target received yet"
+
+
+def _carried_then_put_down(c, hold_s=0.3):
+    """A target carried at 0.1 m/s for one tick, then at rest for the hold: returns the time after the hold."""
+    feed(c, 0.0, P_G, Q_G, v_G=np.array([0.1, 0.0, 0.0]), w_G=np.zeros(3))
+    c.step(0.0)
+    t = 0.0
+    while t < hold_s + 2 * DT:
+        t = round(t + DT, 9)
+        feed(c, t, P_G, Q_G, v_G=np.zeros(3), w_G=np.zeros(3))
+        c.step(t)
+    return t
+
+
+def test_the_standoff_shrinks_at_its_rate_per_second_and_a_long_gap_counts_as_one_tenth_of_a_second(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_m=0.05, standoff_speed_m_s=0.03, standoff_hold_s=0.3,
+                                          standoff_rate_m_s=0.05))
+    t = _carried_then_put_down(c)
+    s0 = c.standoff_now_m
+    assert 0.0 < s0 < 0.05
+    for _ in range(50):  # 0.1 s of ticks: 5 mm less
+        t = round(t + DT, 9)
+        feed(c, t, P_G, Q_G, v_G=np.zeros(3), w_G=np.zeros(3))
+        c.step(t)
+    assert s0 - c.standoff_now_m == pytest.approx(0.005, abs=1e-9)
+    s1 = c.standoff_now_m
+    t += 0.5  # a stalled loop: half a second without a tick
+    feed(c, t, P_G, Q_G, v_G=np.zeros(3), w_G=np.zeros(3))
+    c.step(t)
+    assert s1 - c.standoff_now_m == pytest.approx(0.05 * 0.1, abs=1e-9)
+
+
+def test_a_stale_target_twist_does_not_hold_the_standoff(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_m=0.05, standoff_speed_m_s=0.03, target_timeout_s=0.25))
+    feed(c, 0.0, P_G, Q_G, v_G=np.array([0.5, 0.0, 0.0]), w_G=np.zeros(3))  # a fast twist, then none
+    c.step(0.0)
+    assert c.standoff_now_m == 0.05
+    t = 0.0
+    while t < 2.0:
+        t = round(t + DT, 9)
+        feed(c, t, P_G, Q_G)  # the pose stays put; the twist of t = 0 goes stale after 0.25 s
+        c.step(t)
+    assert c.standoff_now_m == 0.0  # rested, so shrunk (at 0.05 m/s after the 0.3 s hold)
+
+
+def test_the_window_speed_needs_two_samples_and_a_filling_window_counts_as_half_a_window(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_hold_s=0.3))
+    assert c.target_window_speed_m_s() == (0.0, 0.0)
+    c.on_target(1.0, "base_link", P_G, Q_G)
+    assert c.target_window_speed_m_s() == (0.0, 0.0)
+    c.on_target(1.1, "base_link", P_G + np.array([0.006, 0.0, 0.0]), Q_G)
+    speed, span = c.target_window_speed_m_s()
+    assert speed == pytest.approx(0.006 / 0.15) and span == pytest.approx(0.1)  # 0.1 s < half the window
+    short = DsController(default_ds, DsConfig(standoff_hold_s=0.02))  # the window is at least 0.1 s
+    short.on_target(1.0, "base_link", P_G, Q_G)
+    short.on_target(1.07, "base_link", P_G + np.array([0.007, 0.0, 0.0]), Q_G)
+    assert short.target_window_speed_m_s()[0] == pytest.approx(0.007 / 0.07)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_exactly_at_the_grasp_pose_is_converged_even_with_zero_tolerances(default_ds, compiled):
+    c = DsController(default_ds, DsConfig(converged_position_m=0.0, converged_orientation_rad=0.0, standoff_m=0.0))
+    c.compiled = compiled
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    feed(c, 0.0, P_G, q, p_G=P_G, q_G=q)
+    assert c.step(0.0).state is State.CONVERGED
+
+
+def test_a_checked_target_twist_that_is_not_finite_is_refused_and_counted(ctrl):
+    assert ctrl.on_target_twist(0.0, "", np.array([np.nan, 0, 0]), np.zeros(3), checked=True) == "non-finite"
+    assert ctrl.on_target_twist(0.0, "", np.zeros(3), np.array([0, 0, np.inf]), checked=True) == "non-finite"
+    assert ctrl.rejected["target_twist"] == 2
+    assert ctrl.input_ages_s(0.0)["target_twist"] == np.inf
+    assert ctrl.on_target_twist(0.5, "", np.array([0.1, 0, 0]), np.zeros(3), checked=True) is None
+    assert ctrl.input_ages_s(1.0)["target_twist"] == 0.5
+
+
+def test_a_measured_pose_whose_squares_overflow_is_refused_as_non_finite(ctrl):
+    huge = np.array([1e154, 0.0, 0.0])  # each square is finite, their sum is not
+    assert ctrl.on_measured_ee_pose(0.0, huge, np.array([1e154, 0.0, 0.0, 0.0])) == "non-finite"
+    assert ctrl.on_target(0.0, "", huge, np.array([1e154, 0.0, 0.0, 0.0]), checked=True) == "non-finite"
+    assert ctrl.on_target_twist(0.0, "", huge, np.array([1e154, 0.0, 0.0]), checked=True) == "non-finite"
+
+
+def test_each_refused_pose_is_counted(ctrl):
+    for _ in range(3):
+        ctrl.on_target(0.0, "map", P_G, Q_G)
+    ctrl.on_ee_pose(0.0, "base_link", P_G, np.zeros(4))
+    assert ctrl.rejected == {"target": 3, "target_twist": 0, "ee_pose": 1}
+
+
+def test_a_checked_target_is_copied_and_drives_the_step(default_ds):
+    for compiled in (True, False):
+        c = DsController(default_ds, DsConfig(standoff_m=0.0))
+        c.compiled = compiled
+        p, q = P_G.copy(), Q_G.copy()
+        assert c.on_target(0.0, "", p, q, checked=True) is None
+        p[0] += 1.0  # the caller reuses its buffers
+        q[:] = 0.0
+        np.testing.assert_array_equal(c.target[0], P_G)
+        np.testing.assert_array_equal(c.target[1], Q_G)
+        c.on_ee_pose(0.0, "base_link", P_G, Q_G)
+        out = c.step(0.0)
+        assert out.state is State.CONVERGED and np.all(np.isfinite(out.twist_base))
+
+
+def test_a_target_seen_again_after_a_gap_forgets_the_180_degree_side(default_ds):
+    c = DsController(default_ds, DsConfig(target_timeout_s=0.25))
+    resets = []
+    inner = c.evaluator
+    inner_reset = inner.reset
+
+    def reset():
+        resets.append(1)
+        inner_reset()
+
+    inner.reset = reset
+    c.on_target(0.0, "base_link", P_G, Q_G)
+    c.on_target(0.25, "base_link", P_G, Q_G)  # fresh up to the timeout
+    assert resets == []
+    c.on_target(0.6, "base_link", P_G, Q_G)  # 0.35 s without a target
+    assert resets == [1]
+
+
+def test_the_window_keeps_samples_at_the_same_time_and_starts_over_when_the_clock_goes_back(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_hold_s=0.3))
+    dx = np.array([0.009, 0.0, 0.0])
+    c.on_target(1.0, "base_link", P_G, Q_G)
+    c.on_target(1.1, "base_link", P_G + dx, Q_G)
+    c.on_target(1.1, "base_link", P_G + dx, Q_G)  # a second sample at the same time
+    assert c.target_window_speed_m_s()[0] == pytest.approx(0.009 / 0.15)  # over half the (filling) window
+    c.on_target(0.5, "base_link", P_G + dx, Q_G)  # the clock went back
+    assert c.target_window_speed_m_s() == (0.0, 0.0)
+
+
+def test_a_target_moving_faster_than_the_standoff_speed_on_average_gets_the_standoff(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_m=0.05, standoff_speed_m_s=0.03, standoff_hold_s=0.3))
+    v = np.array([0.045, 0.0, 0.0])  # 1.5 × the threshold: below twice it, so only the window average sees it
+    t = 0.0
+    for k in range(200):
+        t = k * 0.005
+        c.on_target(t, "base_link", P_G + v * t, Q_G)
+        c.on_ee_pose(t, "base_link", P_G + v * t, Q_G)
+        c.step(t)
+    assert c.standoff_now_m == 0.05
+
+
+def test_a_second_source_is_a_fault_with_zeros_naming_it(ctrl):
+    feed(ctrl, 0.0, P_G + 0.1, Q_G)
+    ctrl.source_fault = "2 publishers on /target: /a, /b"
+    out = ctrl.step(0.0)
+    assert out.state is State.FAULT and out.reason == "2 publishers on /target: /a, /b"
+    assert out.twist_base.shape == (6,) and not np.any(out.twist_base)
+
+
+def test_an_evaluation_error_names_its_type(ctrl):
+    feed(ctrl, 0.0, P_G + 0.1, Q_G)
+
+    def broken(*args):
+        raise ZeroDivisionError("injected")
+
+    ctrl.evaluator = broken
+    ctrl.evaluator.reset = lambda: None
+    assert ctrl.step(0.0).reason == "DS evaluation failed: ZeroDivisionError: injected"
+
+
+def test_the_numpy_path_reports_the_relative_pose_and_needs_both_errors_small(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_m=0.0))
+    c.compiled = False
+    turned = quat.mul(Q_G, quat.exp(np.array([0.0, 0.0, 0.2])))  # at the position, 0.4 rad off
+    feed(c, 0.0, P_G, turned)
+    out = c.step(0.0)
+    assert out.state is State.TRACKING
+    x_rel, q_rel = c.last_relative_pose
+    np.testing.assert_allclose(x_rel, 0.0, atol=1e-12)
+    assert float(quat.angle(q_rel)) == pytest.approx(0.4)

@@ -49,6 +49,9 @@ class Gripper:
         self.calls.append("open")
         return SimpleNamespace(ok=True, message="opened", object_detected=None)
 
+    def disconnect(self):
+        self.calls.append("disconnect")
+
 
 class Arm:
     """Supervisor + a simulated arm + a fake clock. ``frozen``: a protective stop (the arm ignores commands)."""
@@ -154,6 +157,17 @@ def test_joint_states_from_a_second_source_are_a_fault_held_until_none_came_for_
     assert state is State.FAULT and why.startswith("joint_states from two sources: positions jumped")
     arm.run_until(lambda h: h[2] is not State.FAULT, max_s=2.0 * JOINT_STATE_CONFLICT_HOLD_S)
     assert arm.t - t_conflict >= JOINT_STATE_CONFLICT_HOLD_S
+    assert arm.t - t_conflict <= JOINT_STATE_CONFLICT_HOLD_S + 2 * DT  # and not longer: the arm's stream is clean
+
+
+def test_a_second_source_on_the_joint_states_stops_with_a_ramp(kin):
+    arm = Arm(kin, resume_after_s=0.0)
+    arm.twist = 5 * TWIST
+    arm.run_until(lambda h: np.abs(h[1]).max() > 0.5)
+    arm.sup.on_joint_state(arm.t, list(UR_JOINT_NAMES), [0.0] * 6, arm.t)
+    _, cmd, state, _ = arm.cycle()
+    assert state is State.FAULT
+    assert 0 < np.abs(cmd).max() < np.abs(arm.commands[-2]).max()  # ramping down, not a step to zero
 
 
 def test_a_stale_twist_starts_the_stop_in_exactly_the_first_cycle_past_the_timeout(kin):
@@ -183,6 +197,46 @@ def test_every_stop_ramps_within_the_acceleration_limit_and_ends_within_the_stop
     assert steps.max() <= allowed
     stopped = np.flatnonzero(np.abs(cmds).max(axis=1) == 0.0)
     assert stopped.size and stopped[0] * DT <= arm.sup.config.command_timeout_s + 0.3 + DT
+
+
+def stop_cycles(arm, start):
+    """Cycles from the first stopping command at ``start`` until the command is exactly zero."""
+    cmds = arm.commands[start:]
+    zero = np.flatnonzero(np.abs(cmds).max(axis=1) == 0.0)
+    assert zero.size, "the arm never stopped"
+    return int(zero[0])
+
+
+def test_a_stop_faster_than_the_acceleration_limit_allows_still_ends_within_max_stop_time(kin):
+    """From 1.5 rad/s the 10 rad/s² limit would need 0.15 s: the stop decelerates harder, ending in 0.05 s."""
+    arm = Arm(kin, resume_after_s=0.0, max_stop_time_s=0.05, command_timeout_s=0.01)
+    arm.twist = 20 * TWIST
+    arm.run_until(lambda h: np.abs(h[1]).max() >= 1.5 - 1e-9)
+    peak = np.abs(arm.commands[-1]).max()
+    arm.twist = None
+    arm.run_until(lambda h: h[2] is State.STALE_INPUT, max_s=0.1)
+    start = len(arm.history) - 2  # the last full command, then the first cycle of the stop
+    arm.cycle(200)
+    n = stop_cycles(arm, start)
+    assert n * DT <= 0.05 + DT + 1e-9  # within the stop time of the last full command (+ one cycle of rounding)
+    decel = np.abs(np.diff(arm.commands[start:start + n + 1], axis=0)).max(axis=1) / DT
+    np.testing.assert_allclose(decel[:-1], peak / 0.05, rtol=1e-6)  # one factor, the stop time's deceleration
+    assert decel[-1] <= peak / 0.05 * (1 + 1e-6)  # the last step: what is left (float rounding of the clock)
+
+
+def test_a_slow_stop_uses_the_acceleration_limit_not_the_stop_time(kin):
+    """From 0.5 rad/s the stop time would allow 1.7 rad/s²; the stop decelerates at the 10 rad/s² limit."""
+    arm = Arm(kin, resume_after_s=0.0, max_stop_time_s=0.3, command_timeout_s=0.01)
+    arm.twist = TWIST * 0.5 / 0.18  # peak joint speed about 0.5 rad/s
+    arm.cycle(300)
+    peak = np.abs(arm.commands[-1]).max()
+    assert 0.2 < peak < 1.0
+    arm.twist = None
+    arm.run_until(lambda h: h[2] is State.STALE_INPUT, max_s=0.1)
+    start = len(arm.history) - 2
+    arm.cycle(200)
+    n = stop_cycles(arm, start)
+    assert n == int(np.ceil(peak / (10.0 * DT) - 1e-9))
 
 
 def test_the_acceleration_limit_ramps_a_start(kin):
@@ -259,6 +313,18 @@ def test_the_gripper_closes_exactly_once_after_the_dwell(kin):
     assert arm.history[-1][2] is State.GRASPED and not np.any(arm.commands[-1])
 
 
+@pytest.mark.parametrize("dwell_s", [0.1, 0.6])
+def test_a_reconfigured_grasp_dwell_sets_when_the_gripper_closes(kin, dwell_s):
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=0.3)
+    sup = arm.sup
+    new = IkConfig(**{**vars(sup.config), "grasp_dwell_s": dwell_s})
+    sup.reconfigure(new, sup.controller.config, sup.workspace)
+    converge_target(arm)
+    t_in = arm.t
+    entry = arm.run_until(lambda h: h[2] is State.GRASPING or h[2] is State.GRASPED)
+    assert entry[0] - t_in == pytest.approx(dwell_s + DT, abs=2 * DT)
+
+
 @pytest.mark.parametrize("smoothing_s", [0.1, 0.0])
 def test_vicon_noise_on_a_still_target_does_not_restart_the_dwell_of_the_smoothed_gate(kin, smoothing_s):
     """2 mm per axis and 0.01 rad of noise (grasp_sim's noisy scenario) on a target the TCP sits at: judged
@@ -312,6 +378,7 @@ def test_a_close_on_nothing_backs_off_retries_and_faults_after_the_last_attempt(
     assert entry[2] is State.FAULT and "closed on nothing 3 of 3" in entry[3] and arm.sup.phase is Phase.FAULT
     assert arm.sup.gave_up_grasping
     assert gripper.calls == ["close", "open", "close", "open", "close"]
+    assert arm.sup.gripper_close_requests == 3 and arm.sup.missed_grasps == 3
     assert not np.any(arm.commands[-1])
 
 
@@ -361,6 +428,17 @@ def test_a_protective_stop_gives_hold_and_the_resume_has_no_jump(kin):
     cmds = arm.commands[start - 1:]
     assert np.abs(np.diff(cmds, axis=0)).max() <= step * 1.0001  # never a jump above the limit
     assert np.abs(cmds[-1]).max() > 0.05  # and motion resumed
+
+
+def test_a_probe_counts_as_executed_from_half_the_command_on():
+    from coupled_ds_ros.control.follow_monitor import FollowMonitor
+
+    f = FollowMonitor()
+    cmd = np.array([0.02, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert f.executes(cmd, 0.5 * cmd) and f.executes(cmd, cmd)
+    assert not f.executes(cmd, 0.49 * cmd)
+    assert f.executes(cmd, 0.3 * cmd, ratio=0.3) and not f.executes(cmd, 0.29 * cmd, ratio=0.3)
+    assert not f.executes(np.zeros(6), np.zeros(6))  # nothing commanded: nothing executed
 
 
 def test_a_slowed_arm_still_counts_as_following(kin):
@@ -557,6 +635,433 @@ def test_the_links_stop_above_the_table_while_the_tcp_is_commanded_on(kin, enabl
         assert min(lowest) < 0.0  # without it the elbow housing goes into the table
 
 
+# ------------------------------------------------------------------ diagnostics and replacements
+
+
+def test_input_ages_are_the_seconds_since_each_input_was_accepted(kin):
+    arm = Arm(kin)
+    sup = arm.sup
+    assert sup.input_ages_s(T0) == {"joint_states": np.inf, "twist": np.inf, "target": np.inf}
+    sup.on_joint_state(T0, list(UR_JOINT_NAMES), Q0.tolist(), T0)
+    sup.on_twist(T0 + 0.5, FRAME, T0 + 0.5, TWIST[:3], TWIST[3:])
+    p, q = arm.tcp()
+    sup.on_target(T0 + 1.0, FRAME, p, q)
+    assert sup.input_ages_s(T0 + 2.0) == pytest.approx({"joint_states": 2.0, "twist": 1.5, "target": 1.0})
+
+
+def test_the_grasp_gate_reports_errors_tolerances_dwell_and_what_the_close_waits_for(kin):
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=0.3, grasp_position_tolerance_m=0.004,
+              grasp_orientation_tolerance_rad=0.04, target_timeout_s=0.4)
+    p, q = arm.tcp()
+    arm.target = (p + np.array([0.002, 0.0, 0.0]), q)  # 2 mm off: within tolerance, the dwell runs
+    arm.twist = np.zeros(6)
+    arm.cycle(51)  # 0.1 s within tolerance
+    gate = arm.sup.grasp_gate(arm.t)
+    assert gate.keys() == {"position_error_m", "position_tolerance_m", "orientation_error_rad",
+                           "orientation_tolerance_rad", "dwell_s", "target_at_rest", "target_speed_m_s_rad_s",
+                           "target_age_s", "gripper_busy", "target_timeout_s"}
+    assert gate["position_error_m"] == pytest.approx(0.002, abs=1e-4)
+    assert gate["position_tolerance_m"] == 0.004 and gate["orientation_tolerance_rad"] == 0.04
+    assert gate["orientation_error_rad"] == pytest.approx(0.0, abs=1e-6)
+    assert gate["dwell_s"] == pytest.approx(0.1 + DT, abs=DT)
+    assert gate["target_at_rest"] is True and gate["gripper_busy"] is False
+    assert gate["target_speed_m_s_rad_s"] == (0.0, 0.0)
+    assert gate["target_age_s"] == pytest.approx(DT)
+    assert gate["target_timeout_s"] == 0.4
+    arm.sup.on_target_twist(arm.t, np.array([0.1, 0.0, 0.0]), np.array([0.0, 0.2, 0.0]))
+    gate = arm.sup.grasp_gate(arm.t)
+    assert gate["target_at_rest"] is False
+    assert gate["target_speed_m_s_rad_s"] == pytest.approx((0.1, 0.2))
+
+
+def test_a_target_twist_that_is_not_finite_is_refused_and_counted(kin):
+    sup = Arm(kin).sup
+    assert sup.on_target_twist(T0, np.array([np.nan, 0, 0]), np.zeros(3)) == "non-finite"
+    assert sup.on_target_twist(T0, np.zeros(3), np.array([0, np.inf, 0])) == "non-finite"
+    assert sup.rejected["target_twist"] == 2
+    assert sup.on_target_twist(T0, [0, 0, 1], [0, 0, 0]) is None  # lists of ints are numbers too
+    assert sup.grasp_gate(T0)["target_speed_m_s_rad_s"] == (1.0, 0.0)
+    assert sup.rejected["target_twist"] == 2
+
+
+def test_settings_are_built_from_a_parameter_dictionary_ignoring_unknown_keys():
+    config = IkConfig.from_values({"rate_hz": 250.0, "hold_s": 0.7, "not_a_setting": 1})
+    assert config.rate_hz == 250.0 and config.hold_s == 0.7
+    assert config.max_stop_time_s == IkConfig().max_stop_time_s
+    assert IkConfig.from_values({}) == IkConfig()
+
+
+def test_a_new_arm_model_restarts_the_joint_states_and_refuses_other_joints(kin):
+    arm = Arm(kin, resume_after_s=0.0, command_interface="position")
+    arm.cycle(20)
+    sup = arm.sup
+    sup.set_kinematics(ArmKinematics.from_default())
+    assert not sup.joints.complete and not np.any(sup.last_qdot_model)
+    out = sup.step(arm.t)  # no joint states since the change: nothing known
+    assert out.state is State.STALE_INPUT and np.all(np.isnan(out.command))
+    arm.cycle(5)
+    assert arm.history[-1][2] is State.TRACKING
+    np.testing.assert_allclose(arm.history[-1][1], arm.q, atol=0.01)  # restarted from the measured position
+    other = SimpleNamespace(joint_names=("a", "b", "c", "d", "e", "f"))
+    with pytest.raises(ValueError, match="differ from"):
+        sup.set_kinematics(other)
+
+
+def test_a_new_gripper_backend_shuts_the_old_one_down_and_takes_the_next_close(kin):
+    old, new = Gripper(), Gripper()
+    arm = Arm(kin, gripper=old, resume_after_s=0.0)
+    old_worker = arm.sup.gripper
+    arm.sup.set_gripper(new)
+    assert old_worker is not arm.sup.gripper and old.calls == ["disconnect"]
+    converge_target(arm)
+    arm.run_until(lambda h: h[2] is State.GRASPED)
+    assert old.calls == ["disconnect"] and new.calls == ["close"]
+    arm.sup.shutdown()
+    assert new.calls == ["close", "disconnect"]
+
+
+def test_link_clearance_settings_points_and_their_checks(kin):
+    from coupled_ds_ros.control.link_clearance import LinkClearance, LinkPoint
+
+    lc = LinkClearance(kin)
+    assert (lc.table_z_m, lc.clearance_m, lc.margin_m) == (0.0, 0.005, 0.005)
+    for margin in (0.0, -0.01):
+        with pytest.raises(ValueError, match=f"^link clearance margin_m must be > 0 m, got {margin}$"):
+            LinkClearance(kin, margin_m=margin)
+    # a point on a link the model lacks is skipped, the ones after it are kept; integer offsets are metres too
+    points = (LinkPoint("no_such_link", (0.0, 0.0, 0.0), 0.05), LinkPoint("wrist_1_link", (0, 0, 0), 0.045))
+    one = LinkClearance(kin, points=points)
+    assert one.points == 1
+    both = LinkClearance(kin, points=(LinkPoint("wrist_1_link", (0.0, 0.0, 0.0), 0.045),))
+    np.testing.assert_allclose(one.heights_m(Q0), both.heights_m(Q0))
+    assert LinkClearance(kin, points=points[:1]).points == 0
+
+
+def test_link_clearance_counts_the_points_it_limited_and_reports_the_lowest(kin):
+    from coupled_ds_ros.control.link_clearance import LinkClearance
+
+    lc = LinkClearance(kin, table_z_m=0.0, clearance_m=0.02, margin_m=0.03)
+    high = np.array([0.0, -1.55, 1.64, -1.67, -1.57, 0.0])
+    down = [0, -1, 0, 0, 0, 0]  # integers: a list as a caller might pass it
+    np.testing.assert_array_equal(lc.limit(high, down), down)
+    assert lc.limited_points == 0 and lc.lowest_m == pytest.approx(lc.heights_m(high).min())
+    # elbow housing and forearm both low, both driven down: two points limited, each to its own keep factor
+    q = np.array([-0.95, -3.28, 3.36, 2.29, 0.57, -3.68])
+    qdot = [-1, -1, 1, 0, 0, 0]
+    limited = lc.limit(q, qdot)
+    h = lc.heights_m(q)
+    assert lc.limited_points == 2 and lc.lowest_m == pytest.approx(h.min())
+    eps = 1e-6
+    rate_before = (lc.heights_m(q + eps * np.asarray(qdot, float)) - h) / eps
+    rate_after = (lc.heights_m(q + eps * limited) - h) / eps
+    keep = np.clip((h - 0.02) / 0.03, 0.0, 1.0)
+    descending = (h < 0.05) & (rate_before < 0)
+    assert np.all(rate_after[descending] >= keep[descending] * rate_before[descending] - 1e-3)
+    assert np.any(rate_after[descending] < -1e-3)  # slowed, not stopped: they are above the clearance
+    np.testing.assert_allclose(lc.limit(q.tolist(), qdot), limited)  # a list of positions works as well
+
+
+def test_a_new_arm_model_keeps_the_ik_limits_and_measures_the_tcp_with_the_new_model(kin):
+    arm = Arm(kin, resume_after_s=0.0, dls=DlsConfig(joint_speed_limit_rad_s=0.7))
+    arm.cycle(3)
+    longer = ArmKinematics.from_default(tcp_offset_xyz_m=(0.0, 0.0, 0.25))
+    arm.sup.set_kinematics(longer)
+    assert arm.sup.controller.config.joint_speed_limit_rad_s == 0.7
+    q = arm.q.copy()
+    arm.cycle()
+    np.testing.assert_allclose(arm.sup.ee_pose[0], longer.fk(q)[0], atol=1e-12)  # not the old TCP
+    assert np.linalg.norm(arm.sup.ee_pose[0] - kin.fk(q)[0]) > 0.05
+    arm.twist = 50 * TWIST
+    arm.cycle(300)
+    assert np.abs(arm.commands[-1]).max() == pytest.approx(0.7)
+
+
+def test_reconfigure_applies_new_limits_follow_timeout_and_link_clearance_without_a_jump(kin):
+    arm = Arm(kin, resume_after_s=0.0, workspace=Workspace(link_clearance_enabled=False))
+    arm.twist = 50 * TWIST
+    arm.cycle(100)
+    sup = arm.sup
+    before = arm.commands[-1].copy()
+    assert sup.clearance is None
+    ws = Workspace(link_clearance_enabled=True)
+    new_dls = DlsConfig(joint_speed_limit_rad_s=1.2, joint_accel_limit_rad_s2=5.0)
+    sup.reconfigure(IkConfig(**{**vars(sup.config), "follow_timeout_s": 0.7}), new_dls, ws)
+    assert sup.follow.timeout_s == 0.7
+    assert sup.clearance is not None and sup.clearance.points == 9
+    assert sup.workspace is ws and sup.controller.config == new_dls
+    arm.cycle()
+    assert np.abs(arm.commands[-1]).max() == pytest.approx(1.2)  # the new speed limit at once (one factor)
+    assert np.abs(arm.commands[-1] - before).max() <= 0.3 + 1e-9  # from the last command, not from rest
+    arm.cycle(300)
+    assert np.abs(arm.commands[-1]).max() == pytest.approx(1.2)
+    same = sup.controller
+    sup.reconfigure(sup.config, new_dls, ws)  # nothing changed: the limiter and the clearance stay
+    assert sup.controller is same
+    sup.reconfigure(sup.config, new_dls, Workspace(link_clearance_enabled=False))
+    assert sup.clearance is None
+
+
+def test_rearm_refuses_while_the_gripper_is_busy_and_says_where_it_came_from(kin):
+    import threading
+
+    release = threading.Event()
+
+    class Blocking(Gripper):
+        blocking = True  # runs on the worker thread; this one until the test releases it
+
+        def close(self):
+            release.wait(10.0)
+            return super().close()
+
+    arm = Arm(kin, gripper=Blocking(), resume_after_s=0.0)
+    converge_target(arm)
+    arm.run_until(lambda h: h[2] is State.GRASPING)
+    assert arm.cycle()[2:] == (State.GRASPING, "closing the gripper")  # the close still in flight
+    assert arm.sup.rearm() == (False, "gripper command still in progress; try again")
+    release.set()
+    for _ in range(10_000):  # the worker's result is polled by the next cycle after it is done
+        if arm.cycle()[2] is State.GRASPED:
+            break
+    assert arm.sup.state is State.GRASPED
+    ok, message = arm.sup.rearm()
+    assert ok and message == "re-armed from GRASPED: gripper opening, tracking resumes"
+    assert arm.sup.phase is None
+
+
+def test_rearm_restarts_the_count_of_missed_grasps(kin):
+    gripper = Gripper(detections=[False, False, False, False])
+    arm = Arm(kin, gripper=gripper, resume_after_s=0.0, max_grasp_attempts=2, missed_grasp_backoff_m=0.01)
+    converge_target(arm)
+    arm.run_until(lambda h: "missed grasp 1/2" in h[3])
+    assert arm.sup.grasp_attempts == 1
+    ok, _ = arm.sup.rearm()
+    assert ok and arm.sup.grasp_attempts == 0 and arm.sup.missed_grasps == 1
+    converge_target(arm)
+    arm.run_until(lambda h: "missed grasp 1/2" in h[3])  # the first of two attempts again, not a fault
+
+
+def test_a_failed_open_on_rearm_is_reported(kin):
+    class NoOpen(Gripper):
+        def open(self):
+            return SimpleNamespace(ok=False, message="gripper open: publishing failed", object_detected=None)
+
+    arm = Arm(kin, gripper=NoOpen(), resume_after_s=0.0)
+    assert arm.sup.rearm() == (False, "re-arm failed: gripper open: publishing failed (call ~/rearm to retry)")
+    assert arm.cycle()[2] is State.FAULT
+
+
+# ------------------------------------------------------------------ grasp phases, targets, workspace faces
+
+
+def test_the_lift_rises_at_the_lift_speed_and_reports_grasped_while_it_lifts(kin):
+    arm = Arm(kin, resume_after_s=0.0, post_grasp_lift_m=0.05, lift_speed_m_s=0.04, dls=fast_dls())
+    converge_target(arm)
+    arm.run_until(lambda h: h[2] is State.GRASPED and "lifting" in h[3])
+    arm.cycle(50)  # past the acceleration ramp
+    z0, t0 = arm.tcp()[0][2], arm.t
+    states = {arm.cycle()[2] for _ in range(100)}
+    assert states == {State.GRASPED}
+    assert (arm.tcp()[0][2] - z0) / (arm.t - t0) == pytest.approx(0.04, rel=0.02)
+
+
+def test_the_back_off_moves_at_the_back_off_speed_and_reports_tracking(kin):
+    gripper = Gripper(detections=[False])
+    arm = Arm(kin, gripper=gripper, resume_after_s=0.0, missed_grasp_backoff_m=0.05, backoff_speed_m_s=0.04,
+              dls=fast_dls())
+    converge_target(arm)
+    arm.run_until(lambda h: "missed grasp 1/3" in h[3])
+    arm.cycle(60)  # opening done, past the acceleration ramp
+    p0, t0 = arm.tcp()[0], arm.t
+    states = {arm.cycle()[2] for _ in range(100)}
+    assert states == {State.TRACKING}
+    assert np.linalg.norm(arm.tcp()[0] - p0) / (arm.t - t0) == pytest.approx(0.04, rel=0.02)
+
+
+def test_a_target_twist_exactly_at_the_limits_counts_as_at_rest(kin):
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=0.0, grasp_max_target_speed_m_s=0.25,
+              grasp_max_target_angular_speed_rad_s=0.5)
+    converge_target(arm)
+    arm.sup.on_target_twist(arm.t, np.array([0.25, 0.0, 0.0]), np.array([0.0, 0.0, 0.5]))  # exact in binary
+    assert arm.cycle()[2] is State.GRASPING  # the close is requested
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=0.0, grasp_max_target_speed_m_s=0.25,
+              grasp_max_target_angular_speed_rad_s=0.5)
+    converge_target(arm)
+    arm.sup.on_target_twist(arm.t, np.array([0.25, 0.0, 0.0]), np.array([0.0, 0.0, 0.5000001]))
+    assert arm.cycle()[2] is State.TRACKING
+
+
+def test_a_target_in_another_frame_or_not_a_pose_is_refused_with_the_reason_and_counted(kin):
+    sup = Arm(kin).sup
+    p, q = kin.fk(Q0)
+    assert sup.on_target(T0, "map", p, q) == "in frame 'map', expected 'base_link'"
+    assert sup.on_target(T0, FRAME, p, np.zeros(4)) == "zero_quaternion"
+    assert sup.rejected["target"] == 2
+    assert sup.input_ages_s(T0)["target"] == np.inf
+    assert sup.on_target(T0, FRAME, p, q) is None and sup.rejected["target"] == 2
+
+
+def test_a_grasp_pose_beyond_a_face_is_refused_with_the_face_and_the_distance_in_mm():
+    ws = Workspace()
+    assert ws.outside(np.array([0.5, 0.0, -0.7])) == "700 mm beyond the table face"
+    assert ws.outside(np.array([0.5, 0.0, 0.0])) is None  # on the table plane: still inside
+    assert ws.outside(np.array([0.9, 0.0, 0.3])) is None  # on the x_max face
+    assert ws.outside(np.array([0.5, 0.0, -0.7])) == Workspace(margin_m=0.2).outside(np.array([0.5, 0.0, -0.7]))
+    assert Workspace(enabled=False).outside(np.array([0.5, 0.0, -0.7])) is None
+
+
+def test_link_heights_are_above_the_table_plane_and_integer_joint_positions_work(kin):
+    from coupled_ds_ros.control.link_clearance import LinkClearance, LinkPoint
+
+    fresh = LinkClearance(kin)
+    assert fresh.limited_points == 0 and fresh.lowest_m == np.inf  # before the first call
+    q_int = [-1, -3, 3, 2, 0, -4]
+    on_floor = LinkClearance(kin, table_z_m=0.0, clearance_m=0.02, margin_m=0.03)
+    raised = LinkClearance(kin, table_z_m=0.12, clearance_m=0.02, margin_m=0.03)
+    np.testing.assert_allclose(raised.heights_m(q_int), on_floor.heights_m(np.array(q_int, float)) - 0.12)
+    down = [0.0, -0.5, 0.0, 0.0, 0.0, 0.0]
+    limited = raised.limit(q_int, down)
+    assert raised.limited_points >= 1
+    np.testing.assert_allclose(limited, raised.limit(np.array(q_int, float), down))
+    # one point only, and it is low: its downward motion is scaled
+    elbow = LinkClearance(kin, clearance_m=0.02, margin_m=0.03,
+                          points=(LinkPoint("upper_arm_link", (-0.425, 0.0, 0.04), 0.06),))
+    assert elbow.points == 1 and elbow.heights_m(Q_FOLDED)[0] < 0.05
+    assert not np.allclose(elbow.limit(Q_FOLDED, down), down) and elbow.limited_points == 1
+
+
+def test_every_phase_says_what_it_is_doing(kin):
+    arm = Arm(kin, gripper=Gripper(detections=[None]), resume_after_s=0.0, post_grasp_lift_m=0.02,
+              gripper_settle_s=0.1)
+    converge_target(arm)
+    entry = arm.run_until(lambda h: h[2] is State.GRASPING)
+    assert entry[3] == "closing the gripper"
+    assert arm.cycle()[3] == "waiting for the fingers to close (no feedback from the gripper)"
+    entry = arm.run_until(lambda h: "lifted" in h[3])
+    assert entry[3] == "grasped and lifted 20 mm"
+    gripper = Gripper(detections=[False])
+    arm = Arm(kin, gripper=gripper, resume_after_s=0.0, missed_grasp_backoff_m=0.03)
+    converge_target(arm)
+    assert arm.run_until(lambda h: "missed" in h[3])[3] == "missed grasp 1/3: opening, then backing off"
+    assert arm.run_until(lambda h: "backed off" in h[3])[3] == "backed off 30 mm: approaching again"
+
+
+# ------------------------------------------------------------------ the one input policy (control/inputs.py)
+
+
+def test_twist_checks_refuse_non_finite_and_absurd_twists_and_accept_the_limits():
+    from coupled_ds_ros.control.inputs import check_twist
+
+    assert check_twist(np.array([np.nan, 0, 0, 0, 0, 0.0]), 3.0, 8.0) == "non-finite"
+    assert check_twist(np.array([0, 0, 0, 0, 0, np.inf]), 3.0, 8.0) == "non-finite"
+    assert check_twist(np.array([3.0, 0, 0, 0, 0, 8.0]), 3.0, 8.0) is None  # at the limits
+    assert check_twist(np.array([0, 3.5, 0, 0, 0, 0.0]), 3.0, 8.0) == (
+        "absurd (3.5 m/s, 0 rad/s; limits 3 m/s, 8 rad/s)")
+    assert check_twist(np.array([0, 0, 0, 0, 8.5, 0.0]), 3.0, 8.0) == (
+        "absurd (0 m/s, 8.5 rad/s; limits 3 m/s, 8 rad/s)")
+    assert check_twist(np.array([1.2, 1.6, 0, 0, 6.0, 8.0]), 3.0, 8.0) == (  # norms: 2 m/s, 10 rad/s
+        "absurd (2 m/s, 10 rad/s; limits 3 m/s, 8 rad/s)")
+
+
+def test_frame_and_stamp_checks_phrase_the_reason():
+    from coupled_ds_ros.control.inputs import check_frame, check_stamp
+
+    assert check_frame("base_link", "base_link") is None
+    assert check_frame("", "base_link") == "no frame_id (expected 'base_link')"
+    assert check_frame("map", "base_link") == "in frame 'map', expected 'base_link'"
+    assert check_stamp(100.0, 100.2, 0.5) is None
+    assert check_stamp(0.0, 100.0, 0.5) == "unstamped (header stamp 0)"
+    assert check_stamp(0.0, 100.0, 0.5, allow_unstamped=True) is None
+    assert check_stamp(101.0, 100.0, 0.5) == "stamp 1.000 s in the future (limit 0.5 s)"
+    assert check_stamp(98.75, 100.0, 0.5) == "stamp 1.250 s old (limit 0.5 s)"
+
+
+def test_an_input_is_fresh_up_to_and_including_its_timeout():
+    from coupled_ds_ros.control.inputs import is_fresh
+
+    assert not is_fresh(None, 0.0, 1.0)
+    assert is_fresh(10.0, 10.5, 0.5) and is_fresh(10.0, 10.5 + 5e-10, 0.5)  # within a nanosecond of it
+    assert not is_fresh(10.0, 10.5 + 2e-9, 0.5)
+    assert is_fresh(10.0, 9.0, 0.5)  # received "later" than now: a clock that went back is not stale
+
+
+def test_pose_checks_use_the_package_tolerance_and_normalise():
+    from coupled_ds_ros.control.inputs import QUAT_NORM_TOLERANCE, check_pose
+
+    assert QUAT_NORM_TOLERANCE == 0.05
+    ok = check_pose(np.array([0.1, 0.2, 0.3]), np.array([1.04, 0.0, 0.0, 0.0]))
+    assert ok.ok and np.allclose(ok.q, [1.0, 0.0, 0.0, 0.0])
+    assert not check_pose(np.array([0.1, 0.2, 0.3]), np.array([1.06, 0.0, 0.0, 0.0])).ok
+    assert check_pose(np.array([0.1, 0.2, 0.3]), np.array([1.06, 0.0, 0.0, 0.0]), unit_tolerance=0.1).ok
+
+
+def test_the_follow_monitor_judges_the_filtered_ratio_only_for_commands_worth_judging():
+    from coupled_ds_ros.control.follow_monitor import FollowMonitor
+
+    f = FollowMonitor(timeout_s=0.1, min_command_rad_s=0.05, stalled_ratio=0.1, filter_s=0.0)
+    cmd = np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert (f.timeout_s, f.min_command_rad_s, f.stalled_ratio, f.filter_s) == (0.1, 0.05, 0.1, 0.0)
+    assert f.update(0.0, cmd, 0.5 * cmd) and f.ratio == pytest.approx(0.5)
+    assert f.update(0.01, cmd, np.zeros(6)) and f.ratio == 0.0  # stalled since 0.01 (no filter: at once)
+    assert f.update(0.1, cmd, 0.09 * cmd)  # still stalled, 0.09 s
+    assert not f.update(0.11, cmd, 0.09 * cmd)  # 0.1 s: not following
+    assert f.update(0.12, cmd, 0.1 * cmd)  # at the ratio: following again
+    assert f.update(0.2, 0.04 * cmd / 0.2, np.zeros(6)) and f.ratio == 1.0  # below min_command: not judged
+    f.reset()
+    assert f.ratio == 1.0
+    slow = FollowMonitor()
+    assert (slow.timeout_s, slow.min_command_rad_s, slow.stalled_ratio, slow.filter_s) == (0.3, 0.05, 0.1, 0.03)
+
+
+def test_the_follow_monitor_low_passes_command_and_measurement_alike():
+    from coupled_ds_ros.control.follow_monitor import FollowMonitor
+
+    f = FollowMonitor(filter_s=0.03)
+    cmd = np.array([0.2, 0.0, 0.0, 0.0, 0.0, 0.0])
+    f.update(0.0, cmd, cmd)
+    f.update(0.03, np.zeros(6), np.zeros(6))  # one time constant: 1 − 1/e of the way to zero
+    assert f._cmd[0] == pytest.approx(0.2 / np.e) and f._meas[0] == pytest.approx(0.2 / np.e)
+    assert f.ratio == pytest.approx(1.0)
+    f.update(0.03, cmd, cmd)  # no time passed: no change
+    assert f._cmd[0] == pytest.approx(0.2 / np.e)
+    g = FollowMonitor()
+    g.update(0.0, np.array([np.nan, 0, 0, 0, 0, 0.0]), np.zeros(6))
+    assert g.ratio == 1.0  # a non-finite command is not judged
+
+
+def test_the_workspace_guard_scales_the_outward_velocity_over_the_margin_only():
+    ws = Workspace(margin_m=0.05)
+    v = np.array([0.0, 0.0, -0.1])
+    p = np.array([0.5, 0.0, 0.02])  # 2 cm above the table: keep 2/5 of the downward part
+    limited, hit = ws.limit(p, v)
+    np.testing.assert_allclose(limited, [0.0, 0.0, -0.04], atol=1e-12)
+    assert hit
+    free, hit = ws.limit(np.array([0.5, 0.0, 0.05]), v)  # at the margin: untouched
+    np.testing.assert_array_equal(free, v)
+    assert not hit
+    past, hit = ws.limit(np.array([0.5, 0.0, -0.01]), np.array([0.1, 0.0, -0.1]))  # past the face: zero out
+    np.testing.assert_allclose(past, [0.1, 0.0, 0.0], atol=1e-12)
+    assert hit
+    v_int = [0, 0, -1]  # integers in: floats out
+    assert ws.limit(p, v_int)[0][2] == pytest.approx(-0.4)
+    off = Workspace(enabled=False)
+    same, hit = off.limit(p, v)
+    assert same is v and not hit
+
+
+def test_bad_workspaces_are_refused_naming_the_problem():
+    with pytest.raises(ValueError, match=r"^empty workspace box \(x: min 0.5 m ≥ max 0.5 m\)$"):
+        Workspace(x_min_m=0.5, x_max_m=0.5)
+    with pytest.raises(ValueError, match=r"^empty workspace box \(z: min 1.2 m ≥ max 1.2 m\)$"):
+        Workspace(table_z_m=1.2, z_max_m=1.2)
+    with pytest.raises(ValueError, match=r"^margin_m = 0.0: must be > 0 m$"):
+        Workspace(margin_m=0.0)
+    with pytest.raises(ValueError, match=r"^reach_m = -1.0, link_margin_m = 0.0: must be > 0 m$"):
+        Workspace(reach_m=-1.0, link_margin_m=0.0, base_radius_m=0.0)
+    with pytest.raises(ValueError, match=r"base_radius_m must be in \[0, reach_m\), got 1.0 m"):
+        Workspace(base_radius_m=1.0)
+    assert Workspace(base_radius_m=0.0).outside(np.array([0.0, 0.0, 0.5])) is None
+
+
 def test_a_command_never_exceeds_the_joint_speed_limit_even_after_one_above_it(kin):
     """The acceleration step continues from the previous command: one above the limit (a correction after the
     DLS, a restart from measured velocities) must not carry over into what is sent."""
@@ -567,3 +1072,12 @@ def test_a_command_never_exceeds_the_joint_speed_limit_even_after_one_above_it(k
     for _ in range(20):
         arm.cycle()
         assert float(np.abs(arm.history[-1][1]).max()) <= 1.5 + 1e-9
+
+
+def test_the_lowest_housing_is_reported_with_its_link(kin):
+    from coupled_ds_ros.control.link_clearance import LinkClearance
+
+    lc = LinkClearance(kin)
+    h = lc.heights_m(Q_FOLDED)
+    height, link = lc.lowest(Q_FOLDED)
+    assert height == pytest.approx(h.min()) and link == lc.link_names[int(np.argmin(h))] == "upper_arm_link"
