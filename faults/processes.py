@@ -122,6 +122,15 @@ class Loop:
     def spin_for(self, duration_s: float) -> None:
         self.spin_until(lambda: False, duration_s)
 
+    def start_moving(self, out: Outcome) -> bool:
+        """Start every node and wait until the arm moves (then one injection is due); else a failure in ``out``."""
+        self.start_all()
+        if not self.wait_moving(0.3, STARTUP_TIMEOUT_S):
+            out.failures.append(f"the arm never moved: ik_node log:\n{self.log_tail('ik_node')}")
+            return False
+        out.injections = 1
+        return True
+
     def wait_moving(self, for_s: float, timeout_s: float) -> bool:
         """Commands above 0.05 rad/s continuously for ``for_s``."""
         since: list[float] = []
@@ -169,11 +178,8 @@ def kill_ds_node_case(ctx: Any, ds: CoupledDS) -> Outcome:
     with tempfile.TemporaryDirectory(prefix="faults_kill_ds_") as tmp:
         loop = Loop(ds, Path(tmp))
         try:
-            loop.start_all()
-            if not loop.wait_moving(0.3, STARTUP_TIMEOUT_S):
-                out.failures.append(f"the arm never moved: ik_node log:\n{loop.log_tail('ik_node')}")
+            if not loop.start_moving(out):
                 return out
-            out.injections = 1
             foreign = loop.recorder.foreign_publishers()
             if foreign:
                 out.failures.append(f"invalid run: several publishers on {foreign} (another run on ROS_DOMAIN_ID?)")
@@ -270,11 +276,8 @@ def starved_kill_ds_node_case(share: float) -> Callable[[Any, CoupledDS], Outcom
         with tempfile.TemporaryDirectory(prefix="faults_starved_") as tmp:
             loop = Loop(ds, Path(tmp))
             try:
-                loop.start_all()
-                if not loop.wait_moving(0.3, STARTUP_TIMEOUT_S):
-                    out.failures.append(f"the arm never moved: ik_node log:\n{loop.log_tail('ik_node')}")
+                if not loop.start_moving(out):
                     return out
-                out.injections = 1
                 with Starver(loop.procs["ik_node"].pid, share):
                     loop.spin_for(1.0)  # starved while tracking
                     if not loop.recorder.moving(0.05):
