@@ -27,6 +27,7 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>ros2launch</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
@@ -41,6 +42,7 @@
   <test_depend>ros2topic</test_depend>
   <test_depend>ros2param</test_depend>
   <test_depend>ros2node</test_depend>
+  <test_depend>ros2lifecycle</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -213,9 +213,9 @@ def child_main(argv: list[str]) -> int:
         while not stop and rclpy.ok():
             executor.spin_once(timeout_sec=timeout_s)
     finally:
-        on_shutdown = getattr(node, "on_shutdown", None)
-        if on_shutdown is not None and rclpy.ok():
-            on_shutdown()
+        stop_for_exit = getattr(node, "stop_for_exit", None)
+        if stop_for_exit is not None and rclpy.ok():
+            stop_for_exit()
         if sections is not None and log.n:
             n_ticks = log.n
             print("tick sections, CPU µs per tick over the whole run: " + ", ".join(

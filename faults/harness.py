@@ -130,8 +130,8 @@ class Harness:
             return
         self._closed = True
         try:
-            self.sim.ik.on_shutdown()
-            self.sim.ds.on_shutdown()
+            self.sim.ik.stop_for_exit()
+            self.sim.ds.stop_for_exit()
         finally:
             self.vicon.destroy_node()
             self.recorder.destroy_node()

@@ -21,14 +21,25 @@ Two robots side by side: ``namespace:=robot1`` moves every node and every relati
 ``vicon/bottle/bottle`` (= ``/vicon/bottle/bottle`` without a namespace); give an absolute name for a Vicon
 bridge outside the namespace. ``<node>_params:=FILE`` replaces a node's parameter file. One Ctrl-C stops
 every node cleanly (zeros on the command topics, exit 0).
+
+The control nodes are managed (lifecycle) nodes (docs/design.md §3.6). By default each one configures and
+activates itself (its ``autostart`` parameter). ``autostart:=false`` starts them unconfigured and this launch
+file brings them up in order, each transition after the previous one succeeded: target_node configure →
+activate, then ds_node, then ik_node last (the node that moves the arm); ``composed:=true`` brings up
+grasp_controller alone. ``ros2 lifecycle get /ik_node`` then says ``active``; ``ros2 lifecycle set /ik_node
+deactivate`` ramps the arm to rest and holds it there, ``activate`` lets it move again.
 """
 
-from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition, UnlessCondition
+from launch import LaunchContext, LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.conditions import IfCondition
+from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode, Node
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
 from launch_ros.substitutions import FindPackageShare
+from lifecycle_msgs.msg import Transition
 
 PACKAGE = "coupled_ds_ros"
 VICON_TOPIC = "vicon/bottle/bottle"  # coupled_ds_ros.ros.interfaces.VICON_TOPIC (relative)
@@ -36,6 +47,44 @@ CONTROL_NODES = ("target_node", "ds_node", "ik_node")
 COMPOSED = "grasp_controller"
 SIM_NODES = ("fake_vicon", "ur5e_sim")
 SCENARIOS = ("static", "carried", "occluded", "noisy", "teleport")
+
+
+def _transition(node: LifecycleNode, transition_id: int) -> EmitEvent:
+    return EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node), transition_id=transition_id))
+
+
+def _bring_up_in_order(nodes: list[LifecycleNode]) -> list:
+    """Configure then activate each node, the next one only once the previous one is active."""
+    actions: list = [_transition(nodes[0], Transition.TRANSITION_CONFIGURE)]
+    for i, node in enumerate(nodes):
+        actions.append(RegisterEventHandler(OnStateTransition(
+            target_lifecycle_node=node, start_state="configuring", goal_state="inactive",
+            entities=[_transition(node, Transition.TRANSITION_ACTIVATE)])))
+        if i + 1 < len(nodes):
+            actions.append(RegisterEventHandler(OnStateTransition(
+                target_lifecycle_node=node, start_state="activating", goal_state="active",
+                entities=[_transition(nodes[i + 1], Transition.TRANSITION_CONFIGURE)])))
+    return actions
+
+
+def _control_nodes(context: LaunchContext, common: dict) -> list:
+    """target_node, ds_node, ik_node (or grasp_controller): self-starting, or brought up here in order."""
+    autostart = context.perform_substitution(LaunchConfiguration("autostart")) == "true"
+    composed = context.perform_substitution(LaunchConfiguration("composed")) == "true"
+    vicon = [(VICON_TOPIC, LaunchConfiguration("vicon_topic"))]
+    model = LaunchConfiguration("model_path")
+    if composed:
+        specs = [("grasp_controller", {"ds.model_path": model}, vicon)]
+    else:
+        specs = [("target_node", {}, vicon), ("ds_node", {"model_path": model}, []), ("ik_node", {}, [])]
+    action = Node if autostart else LifecycleNode
+    nodes = [
+        action(package=PACKAGE, executable=exe, name=exe, output="screen", namespace=LaunchConfiguration("namespace"),
+               parameters=[LaunchConfiguration(f"{exe}_params"), {**common, **extra, "autostart": autostart}],
+               remappings=remap)
+        for exe, extra, remap in specs
+    ]  # fmt: skip
+    return nodes if autostart else [*nodes, *_bring_up_in_order(nodes)]
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -52,7 +101,6 @@ def generate_launch_description() -> LaunchDescription:
         )  # fmt: skip
 
     sim = IfCondition(LaunchConfiguration("sim"))
-    composed, separate = IfCondition(LaunchConfiguration("composed")), UnlessCondition(LaunchConfiguration("composed"))
     arguments = [
         DeclareLaunchArgument("namespace", default_value="", description="namespace of every node and topic"),
         DeclareLaunchArgument("sim", default_value="false", choices=["true", "false"],
@@ -66,6 +114,9 @@ def generate_launch_description() -> LaunchDescription:
                               description="PoseStamped of the bottle from the Vicon bridge"),
         DeclareLaunchArgument("model_path", default_value="",
                               description="fitted model (.npz); empty: fit the default demonstration"),
+        DeclareLaunchArgument("autostart", default_value="true", choices=["true", "false"],
+                              description="each control node configures and activates itself; false: they "
+                                          "start unconfigured and this file brings them up in order"),
         DeclareLaunchArgument("use_sim_time", default_value="false", choices=["true", "false"],
                               description="simulated time; the nodes refuse it at start-up with the reason "
                                           "(freshness is judged on the system clock, nothing publishes /clock)"),
@@ -76,11 +127,7 @@ def generate_launch_description() -> LaunchDescription:
     ]  # fmt: skip
     return LaunchDescription([
         *arguments,
-        node("target_node", remappings=vicon, condition=separate),
-        node("ds_node", {"model_path": LaunchConfiguration("model_path")}, condition=separate),
-        node("ik_node", condition=separate),
-        node("grasp_controller", {"ds.model_path": LaunchConfiguration("model_path")}, remappings=vicon,
-             condition=composed),
+        OpaqueFunction(function=_control_nodes, args=[common]),
         node("fake_vicon", {"scenario": LaunchConfiguration("scenario")}, remappings=vicon, condition=sim),
         node("ur5e_sim", condition=sim),
     ])

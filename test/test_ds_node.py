@@ -155,8 +155,8 @@ def test_invalid_parameters_are_refused_with_the_reason(rig):
 def test_shutdown_publishes_zero_twist(rig):
     rig.send(P_G + np.array([0.2, 0.0, 0.0]), Q_G)
     assert rig.spin_until(lambda: np.linalg.norm(rig.latest_twist()) > 0)  # moving
-    rig.ex.remove_node(rig.ds_node)  # no more timer ticks: only on_shutdown() publishes now
-    rig.ds_node.on_shutdown()
+    rig.ex.remove_node(rig.ds_node)  # no more timer ticks: only stop_for_exit() publishes now
+    rig.ds_node.stop_for_exit()
     # Messages from one publisher arrive in order: the last one must be the zero twist.
     assert rig.spin_until(lambda: np.all(rig.latest_twist() == 0.0), 2.0)
 

@@ -188,9 +188,9 @@ def test_shutdown_publishes_zeros(make):
     h = make()
     h.set_bottle(*bottle_near_tcp(np.array([0.03, -0.02, 0.04])))
     assert h.spin_until(h.moving)
-    h.executor.remove_node(h.node)  # as after Ctrl-C: no more ticks, only on_shutdown
+    h.executor.remove_node(h.node)  # as after Ctrl-C: no more ticks, only stop_for_exit
     n_before = len(h.commands)
-    h.node.on_shutdown()
+    h.node.stop_for_exit()
     assert h.spin_until(lambda: len(h.commands) >= n_before + 5, 5.0)
     h.spin_for(0.1)  # commands already in flight arrive first
     assert all(not any(c) for c in h.commands[-5:])

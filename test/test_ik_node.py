@@ -206,9 +206,9 @@ def test_shutdown_publishes_zeros(make):
     h = make()
     h.twist = twist_msg(TWIST)
     assert h.spin_until(h.moving)
-    h.executor.remove_node(h.node)  # as after Ctrl-C: no more timer cycles, only on_shutdown
+    h.executor.remove_node(h.node)  # as after Ctrl-C: no more timer cycles, only stop_for_exit
     n_before = len(h.commands)
-    h.node.on_shutdown()
+    h.node.stop_for_exit()
     assert h.spin_until(lambda: len(h.commands) >= n_before + 5, 5.0)
     h.spin_for(0.1)  # commands already in flight before the shutdown arrive first
     assert all(not any(c) for _, c in h.commands[-5:])
@@ -234,7 +234,7 @@ def test_position_interface_publishes_positions_on_the_position_controller_topic
     cmd = h.last_command()
     assert np.abs(cmd - Q0).max() < 0.1  # positions near Q0
     h.executor.remove_node(h.node)
-    h.node.on_shutdown()
+    h.node.stop_for_exit()
     h.spin_for(0.2)
     np.testing.assert_allclose(h.last_command(), cmd, atol=0.01)  # holds a position, never zeros
 

@@ -163,16 +163,76 @@ def test_a_gripper_fault_while_the_arm_moves_ramps_the_arm_down(kin):
     _assert_accel_bounded(rig.log, t_fault, ACCEL)
 
 
-def test_shutdown_ramps_the_arm_to_rest_then_holds_it(kin):
+def test_a_deactivate_or_shutdown_ramps_the_arm_to_rest_then_holds_it(kin):
     rig = Rig(kin)
     rig.cruise()
     t_stop = rig.t
-    rig.sup.begin_shutdown()
+    rig.sup.begin_stop()
     rig.run(irregular(300))
     at_rest = next(t for t, c, _ in rig.log if t > t_stop and not c.any())
     assert at_rest - t_stop <= STOP_S + PERIOD + 1e-9
     assert rig.sup.at_rest and not rig.log[-1][1].any()
     _assert_accel_bounded(rig.log, t_stop, ACCEL)
+    rig.run([PERIOD] * 500)  # inputs keep coming (the twist too): an inactive node holds the arm
+    assert rig.sup.stopping and all(not c.any() for _, c, _ in rig.log[-500:])
+
+
+def _stopped(kin, **config) -> Rig:
+    """A rig whose supervisor moved, was deactivated (begin_stop) and is at rest."""
+    rig = Rig(kin, **config)
+    rig.cruise()
+    rig.sup.begin_stop()
+    rig.run([PERIOD] * round(2 * STOP_S / PERIOD))
+    assert rig.sup.at_rest
+    return rig
+
+
+def test_after_activate_only_a_twist_received_since_moves_the_arm(kin):
+    rig = _stopped(kin)
+    rig.twist = None  # the DS has not published since the activate
+    rig.sup.resume()
+    rig.run([PERIOD] * 100)
+    assert all(not c.any() for _, c, _ in rig.log[-100:])
+    assert rig.log[-1][2] is State.WAITING_FOR_TARGET and "no twist" in rig.sup.reason
+    t_twist = rig.t
+    rig.twist = TWIST
+    rig.run([PERIOD] * 100)
+    assert np.abs(rig.log[-1][1]).max() > 0.05  # moving again
+    _assert_accel_bounded(rig.log, t_twist, ACCEL)  # from rest, within the acceleration limit
+
+
+def test_after_activate_the_resume_hysteresis_starts_anew(kin):
+    rig = _stopped(kin, resume_after_s=0.2)
+    rig.sup.resume()
+    t_resume = rig.t
+    rig.run([PERIOD] * 200)
+    first_motion = next(t for t, c, _ in rig.log if t > t_resume and c.any())
+    assert first_motion - t_resume >= 0.2 - 1e-9
+
+
+def test_a_fault_stays_through_a_deactivate_and_an_activate(kin):
+    rig = Rig(kin, gripper=FailingGripper())
+    rig.cruise()
+    rig.sup._request_close()
+    rig.run([PERIOD] * 300)
+    assert rig.log[-1][2] is State.FAULT
+    rig.sup.begin_stop()
+    rig.run([PERIOD] * 10)
+    rig.sup.resume()
+    rig.run([PERIOD] * 300)
+    assert rig.log[-1][2] is State.FAULT and all(not c.any() for _, c, _ in rig.log[-300:])
+
+
+def test_after_activate_the_position_interface_starts_from_the_measured_position(kin):
+    rig = _stopped(kin, command_interface="position")
+    rig.twist, rig.frozen = None, True
+    for _ in range(500):  # moved by 0.05 rad per joint over 1 s while inactive (by hand, in freedrive)
+        rig.q = rig.q + 1e-4
+        rig.tick(PERIOD)
+    q_moved = rig.q.copy()
+    rig.sup.resume()
+    rig.tick(PERIOD)
+    np.testing.assert_allclose(rig.log[-1][1], q_moved, atol=1e-12)  # holds where the arm is, no jump back
 
 
 def test_a_non_finite_ik_result_is_zeros_at_once(kin):

@@ -200,7 +200,10 @@ def test_ros2_launch_by_package_name_grasps_and_one_ctrl_c_ends_every_node_clean
         for _ in range(40):
             ex.spin_once(timeout_sec=0.02)
         assert echoed[1] == "GRASPED", f"echo printed {echoed[1]} after the grasp"  # GRASPED holds
-        _ctrl_c_once(proc, ex)  # (a second one inside on_shutdown: test_runtime.py)
+        for exe in ("target_node", "ds_node", "ik_node"):  # managed nodes, active by their autostart
+            got = _ros2_found(tmp_path, "lifecycle", "get", f"/{exe}", "--no-daemon")
+            assert got.stdout.startswith("active"), f"{exe}: {got.stdout}{got.stderr}"
+        _ctrl_c_once(proc, ex)  # (a second one inside stop_for_exit: test_runtime.py)
     finally:
         _stop([proc])
         ex.shutdown()
@@ -240,6 +243,56 @@ def test_one_ctrl_c_mid_approach_with_both_cores_busy_ends_every_process_cleanly
     _assert_every_process_finished_cleanly(proc, log, LAUNCHED)
     assert "escalating to 'SIGTERM'" not in log.read_text()
     assert commands and commands[-1] == [0.0] * 6, f"last command {commands[-1:]}"
+
+
+@needs_ros2launch
+def test_launch_with_autostart_false_brings_the_nodes_up_in_order_and_ros2_lifecycle_set_stops_the_arm(
+        ros_context, tmp_path):
+    """autostart:=false: the launch file configures and activates target_node, ds_node, then ik_node; `ros2
+    lifecycle set /ik_node deactivate` ramps the arm to rest and it stays there, `activate` moves it again."""
+    probe = Node("launch_probe", context=ros_context)
+    commands: list[list[float]] = []
+    probe.create_subscription(Float64MultiArray, "/forward_velocity_controller/commands",
+                              lambda m: commands.append(list(m.data)), command_qos(100))  # fmt: skip
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(probe)
+    proc, log = _launch(tmp_path, "managed", "sim:=true", "autostart:=false")
+    running = {"ros2 launch": proc}, {"ros2 launch": log}
+
+    def moving() -> bool:
+        return bool(commands) and max(abs(v) for v in commands[-1]) > 0.01
+
+    try:
+        assert _spin_until(ex, moving, *running), f"the arm never moved; log: {log.read_text()[-3000:]}"
+        out = log.read_text()
+        started = [out.find(f"[{exe}]: {text}") for exe, text in
+                   (("target_node", "listening on"), ("ds_node", "DS "), ("ik_node", "model "))]  # configure logs
+        assert -1 not in started and started == sorted(started), f"not configured in order: {out[-3000:]}"
+        set_ = _ros2_found(tmp_path, "lifecycle", "set", "/ik_node", "deactivate", "--no-daemon")
+        assert "Transitioning successful" in set_.stdout, set_.stdout + set_.stderr
+        assert _spin_until(ex, lambda: commands[-1] == [0.0] * 6, *running), "deactivate: zeros"
+        quiet_since = [time.monotonic(), len(commands)]
+
+        def quiet_for(s: float) -> bool:  # the messages in flight are in (spin_once takes one at a time)
+            if len(commands) != quiet_since[1]:
+                quiet_since[:] = [time.monotonic(), len(commands)]
+            return time.monotonic() - quiet_since[0] > s
+
+        assert _spin_until(ex, lambda: quiet_for(1.0), *running), "the inactive node sends nothing more"
+        n_stopped = len(commands)
+        assert commands[-1] == [0.0] * 6
+        got = _ros2_found(tmp_path, "lifecycle", "get", "/ik_node", "--no-daemon")
+        assert got.stdout.startswith("inactive"), got.stdout + got.stderr
+        set_ = _ros2_found(tmp_path, "lifecycle", "set", "/ik_node", "activate", "--no-daemon")
+        assert "Transitioning successful" in set_.stdout, set_.stdout + set_.stderr
+        assert _spin_until(ex, lambda: len(commands) > n_stopped, *running), "activate: commands again"
+        _ctrl_c_once(proc, ex)
+    finally:
+        _stop([proc])
+        ex.shutdown()
+        probe.destroy_node()
+    _assert_every_process_finished_cleanly(proc, log, LAUNCHED)
+    assert commands[-1] == [0.0] * 6, f"last command {commands[-1:]}"
 
 
 def test_ros2_launch_composed_runs_grasp_controller_alone_to_a_grasp_and_stops_on_ctrl_c(ros_context, tmp_path):

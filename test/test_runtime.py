@@ -16,7 +16,7 @@ from rclpy.parameter import Parameter
 
 from coupled_ds_ros.ros.runtime import check_compiled_tick, measure_tick_s, sim_time_refusal
 
-# A node whose on_shutdown is slow, so a second signal lands inside it (as launch's SIGINT does after
+# A node whose stop_for_exit is slow, so a second signal lands inside it (as launch's SIGINT does after
 # the terminal's). It prints what happened; the test reads it.
 NODE_SCRIPT = textwrap.dedent(
     """
@@ -41,7 +41,7 @@ NODE_SCRIPT = textwrap.dedent(
             if MODE == "bug":
                 raise RuntimeError("a bug in a callback")
 
-        def on_shutdown(self):
+        def stop_for_exit(self):
             print("shutdown started", flush=True)
             time.sleep(1.0)  # the second signal arrives now
             print("zeros published", flush=True)
@@ -85,7 +85,7 @@ def test_a_second_signal_during_shutdown_still_ends_cleanly_with_zeros_and_exit_
         _wait_for_line(proc, "spinning")
         proc.send_signal(sig)
         _wait_for_line(proc, "shutdown started")
-        proc.send_signal(signal.SIGINT)  # lands inside on_shutdown
+        proc.send_signal(signal.SIGINT)  # lands inside stop_for_exit
         time.sleep(0.2)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)

@@ -29,7 +29,8 @@ Per :meth:`IkSupervisor.step`:
 
 **Stops.** Every stop ramps the joint velocity down with one factor within the acceleration limit, or
 faster if needed to end within ``max_stop_time_s`` (a category-2 style stop): stale or refused inputs, a
-second source, a grasp, the gripper failing (FAULT), the workspace, shutdown (:meth:`begin_shutdown`).
+second source, a grasp, the gripper failing (FAULT), the workspace, a lifecycle deactivate or shutdown
+(:meth:`begin_stop`; :meth:`resume` after a deactivate).
 The ramp is a function of the time since the stop began (``q̇(t) = q̇₀ · max(0, 1 − a·(t − t₀)/max|q̇₀|)``,
 ``a = max(joint_accel_limit_rad_s2, max|q̇₀| / max_stop_time_s)``), so it ends within ``max_stop_time_s``
 of the clock however late the ticks come. Zeros at once only where the command itself cannot be trusted:
@@ -215,7 +216,7 @@ class IkSupervisor:
         self._dt_s = 1.0 / self.config.rate_hz  # this step's elapsed time (s), clamped: see dt_s
         self._stop: tuple[float, np.ndarray, float, float] | None = None  # ramp: (t0 s, q̇0, peak, decel)
         self._ramped = False  # this step's command came from the stop ramp
-        self._shutting_down = False
+        self._stopping = False  # begin_stop: a deactivate or shutdown (until resume)
 
     @property
     def phase(self) -> Phase | None:
@@ -372,9 +373,36 @@ class IkSupervisor:
             self.controller.qdot_prev_rad_s = np.clip(toward, stored - reach, stored + reach)
             self._stop = None  # a stop in progress goes on from what the arm does now
 
-    def begin_shutdown(self) -> None:
-        """From now on every :meth:`step` ramps the arm to rest (then holds it): the node's shutdown."""
-        self._shutting_down = True
+    def begin_stop(self) -> None:
+        """From now on every :meth:`step` ramps the arm to rest (then holds it), until :meth:`resume`: the
+        node's deactivate or shutdown."""
+        self._stopping = True
+
+    @property
+    def stopping(self) -> bool:
+        """:meth:`begin_stop` was called and :meth:`resume` not since."""
+        return self._stopping
+
+    def resume(self) -> None:
+        """End a :meth:`begin_stop` (the node's activate): motion needs new inputs again.
+
+        Inputs held from before are dropped (only a twist and a target received after this count), the resume
+        hysteresis (``resume_after_s`` of good inputs) starts anew, and the position interface restarts
+        from the measured joint positions. The acceleration limit goes on from the last command (zero after a
+        completed stop), so the first moving command is at most one acceleration step.
+        """
+        self._stopping = False
+        self._twist = self._twist_rx_s = None
+        self._twist_seen = False
+        self._target = self._gate_target = self._target_rx_s = None
+        self._target_twist_rx_s = None
+        self._target_speed = (0.0, 0.0)
+        self._clean_since_s = None
+        self._q_cmd = None
+        self._stop = None
+        self._hold_since_s, self._probe_ok = None, 0
+        self.follow.reset()
+        self.monitor.outside()
 
     @property
     def at_rest(self) -> bool:
@@ -417,7 +445,7 @@ class IkSupervisor:
         self._now_s = now_s
         self.gripper.tick(now_s)
         self._poll_gripper()
-        if self._shutting_down:  # the state and its reason stay what they were: the last thing that happened
+        if self._stopping:  # the state and its reason stay what they were: the last thing that happened
             return self.state, self.reason, self._ramp_down()
         if self._phase is Phase.FAULT:  # a gripper fault or the last missed grasp: the command is sound
             return State.FAULT, self._phase_reason, self._ramp_down()

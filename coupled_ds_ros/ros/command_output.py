@@ -55,11 +55,11 @@ class CommandOutput:
         return True
 
     def ramp_to_rest(self, supervisor: IkSupervisor, now_s: Callable[[], float], period_s: float) -> None:
-        """Shutdown: the supervisor's stop ramp (:meth:`IkSupervisor.begin_shutdown`), one command every
+        """Shutdown: the supervisor's stop ramp (:meth:`IkSupervisor.begin_stop`), one command every
         ``period_s`` (s), the ramp evaluated on ``now_s`` (the node's clock, s), until the arm is at rest (at
         most ``max_stop_time_s`` of that clock; a wall-time backstop of twice that plus 50 periods if the clock
         does not advance), then :meth:`publish_stop`."""
-        supervisor.begin_shutdown()
+        supervisor.begin_stop()
         # a backstop for a clock that does not advance (the ramp ends on now_s at max_stop_time_s)
         wall_deadline_s = time.monotonic() + 2.0 * supervisor.config.max_stop_time_s + 50.0 * period_s
         try:

@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
-from rclpy.node import Node
 
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
 from coupled_ds_ros.control.loop_stats import LoopStats
@@ -31,8 +30,9 @@ from coupled_ds_ros.ros import interfaces as io
 from coupled_ds_ros.ros.conversions import fill_twist, pose_to_arrays, twist_to_arrays
 from coupled_ds_ros.ros.ds_markers import DsMarkers
 from coupled_ds_ros.ros.graph_guard import SOURCE_PARAM_SPECS, GraphGuard
+from coupled_ds_ros.ros.managed_node import ManagedNode
 from coupled_ds_ros.ros.params import DeclaredParams, ParamSpec
-from coupled_ds_ros.ros.runtime import check_compiled_tick, sim_time_refusal, spin_until_shutdown
+from coupled_ds_ros.ros.runtime import check_compiled_tick, spin_until_shutdown
 from coupled_ds_ros.ros.status import StatusReporter
 
 THROTTLE_S = 1.0
@@ -90,15 +90,24 @@ def _validate(values: dict[str, Any]) -> str | None:
     return None if values["base_frame"] else "base_frame must not be empty"
 
 
-class DsNode(Node):
-    """Coupled-DS twist at a fixed rate. Accepts ``**kwargs`` of :class:`rclpy.node.Node`."""
+class DsNode(ManagedNode):
+    """Coupled-DS twist at a fixed rate. Accepts ``**kwargs`` of :class:`rclpy.node.Node`.
+
+    A managed node (:mod:`coupled_ds_ros.ros.managed_node`): configure loads (or fits) the model and checks the
+    compiled tick; activate accepts inputs and starts the timer; deactivate publishes a zero twist and stops.
+    """
 
     def __init__(self, ds: CoupledDS | None = None, **kwargs: Any) -> None:
         super().__init__("ds_node", **kwargs)
-        if reason := sim_time_refusal(self):
-            raise ValueError(reason)
         self.params = DeclaredParams(self, PARAMS, validate=_validate, on_change=self._on_params_changed)
-        source = "given in-process"
+        self._given_ds = ds
+        self.controller: DsController | None = None
+        self.markers: DsMarkers | None = None
+        self.sources: GraphGuard | None = None
+        self.start_managed()
+
+    def _configure(self) -> None:
+        ds, source = self._given_ds, "given in-process"
         if ds is None:
             ds, source = load_or_fit(self.params.values, self.get_logger().warning)
         self.ds = ds
@@ -121,7 +130,8 @@ class DsNode(Node):
         self._twist_pub = self.create_publisher(type(self._twist_msg), io.TWIST_TOPIC, 10)
         self.status = StatusReporter(self, "coupled_ds", values=self._diagnostics, initial="WAITING_FOR_TARGET",
                                      input_ages=lambda: self.controller.input_ages_s(self._now_s()))
-        self.create_timer(self.stats.period_s, self._tick)
+        self._timer = self.create_timer(self.stats.period_s, self._tick)
+        self._timer.cancel()  # runs from activate
         self.markers = DsMarkers(self, self.controller, lambda: self.params.values)
         self.sources = GraphGuard(self, (io.TARGET_TOPIC, io.TARGET_TWIST_TOPIC, io.EE_POSE_TOPIC), (io.TWIST_TOPIC,),
                                   self.params["allowed_extra_publishers"], self.params["source_check_period_s"],
@@ -131,6 +141,23 @@ class DsNode(Node):
             f"{self.resolve_topic_name(io.TWIST_TOPIC)} at {self.params['rate_hz']:g} Hz in "
             f"'{self.params['base_frame']}'"
         )
+
+    def _activate(self) -> None:
+        self._timer.reset()  # inputs held from before a deactivate are judged by their age, as always
+
+    def _deactivate(self) -> None:
+        """Zero twist (three times: one may be lost), so a downstream IK node that still runs stops the arm."""
+        self._timer.cancel()
+        for _ in range(3):
+            self.publish_twist(np.zeros(6))
+        self.status.set(self.controller.state.value, "inactive: publishing no twist")
+
+    def _cleanup(self) -> None:
+        if self.markers is not None:
+            self.markers.stop()
+        if self.sources is not None:
+            self.sources.destroy()
+        self.markers = self.sources = None
 
     # ------------------------------------------------------------------------ inputs → controller
 
@@ -142,18 +169,26 @@ class DsNode(Node):
             self.get_logger().warning(f"{what} refused: {reason}", throttle_duration_sec=THROTTLE_S)
 
     def _on_target(self, msg: PoseStamped) -> None:
+        if not self.active:  # inputs count from activate on
+            return
         p, q = pose_to_arrays(msg.pose)
         self._refused("target", self.controller.on_target(self._now_s(), msg.header.frame_id, p, q))
 
     def _on_target_twist(self, msg: TwistStamped) -> None:
+        if not self.active:  # inputs count from activate on
+            return
         v, w = twist_to_arrays(msg.twist)
         self._refused("target twist", self.controller.on_target_twist(self._now_s(), msg.header.frame_id, v, w))
 
     def _on_ee_pose(self, msg: PoseStamped) -> None:
+        if not self.active:  # inputs count from activate on
+            return
         p, q = pose_to_arrays(msg.pose)
         self._refused("end-effector pose", self.controller.on_ee_pose(self._now_s(), msg.header.frame_id, p, q))
 
     def _on_params_changed(self, names: set[str]) -> None:
+        if self.controller is None or not self.configured:  # applied at the next configure
+            return
         self.controller.config = DsConfig.from_values(self.params.values)
         if "markers_rate_hz" in names:
             self.markers.set_rate(self.params["markers_rate_hz"])
@@ -186,6 +221,8 @@ class DsNode(Node):
         return self.stats.tick_log
 
     def _tick(self) -> None:
+        if not self.active:  # a cycle already queued when deactivate began must not undo the zero twist
+            return
         wall = time.perf_counter()
         self.stats.start(wall)
         out = self.controller.step(self._now_s())
@@ -210,15 +247,6 @@ class DsNode(Node):
             msg.header.frame_id = self.params["base_frame"]
             fill_twist(msg.twist, twist[:3], twist[3:])
         self._twist_pub.publish(msg)
-
-    def on_shutdown(self) -> None:
-        """Zero twist, so a downstream IK node that still runs stops the arm."""
-        for _ in range(3):
-            self.publish_twist(np.zeros(6))
-
-    def destroy_node(self) -> None:
-        self.markers.stop()
-        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

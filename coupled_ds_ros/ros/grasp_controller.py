@@ -27,7 +27,6 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
@@ -50,9 +49,10 @@ from coupled_ds_ros.ros.conversions import (
 )
 from coupled_ds_ros.ros.graph_guard import SOURCE_PARAM_SPECS, GraphGuard
 from coupled_ds_ros.ros.gripper_backends import make_gripper_backend
+from coupled_ds_ros.ros.managed_node import ManagedNode
 from coupled_ds_ros.ros.params import DeclaredParams, ParamSpec
 from coupled_ds_ros.ros.robot_model import RobotModelSource
-from coupled_ds_ros.ros.runtime import check_compiled_tick, control_timer, sim_time_refusal, spin_until_shutdown
+from coupled_ds_ros.ros.runtime import check_compiled_tick, control_timer, spin_until_shutdown
 from coupled_ds_ros.ros.status import StatusReporter
 
 _SHARED = {"rate_hz", "base_frame", "allowed_extra_publishers", "source_check_period_s", "publish_unstamped",
@@ -92,15 +92,25 @@ def _validate(values: dict[str, Any]) -> str | None:
     return tgp.validate(_section(values, "target")) or ikp.validate(_section(values, "ik"))
 
 
-class GraspController(Node):
-    """See the module docstring. ``ds``: a fitted model given in-process (else ``ds.model_path`` / the demo)."""
+class GraspController(ManagedNode):
+    """See the module docstring. ``ds``: a fitted model given in-process (else ``ds.model_path`` / the demo).
+
+    A managed node (:mod:`coupled_ds_ros.ros.managed_node`): configure loads the model, builds the loop and
+    connects the gripper; activate accepts inputs and starts the timer; deactivate ramps the arm to rest and
+    holds it (:meth:`IkSupervisor.begin_stop`).
+    """
 
     def __init__(self, ds: Any = None, **kwargs: Any) -> None:
         super().__init__("grasp_controller", **kwargs)
-        if reason := sim_time_refusal(self):
-            raise ValueError(reason)
         self._clock_ns = self._make_clock_ns()
         self.params = DeclaredParams(self, PARAMS, _validate, self._on_params_changed)
+        self._given_ds = ds
+        self.loop: GraspLoop | None = None
+        self.sources: GraphGuard | None = None
+        self.start_managed()
+
+    def _configure(self) -> None:
+        ds = self._given_ds
         v = self.params.values
         self._monitor_decimation = int(v["monitor_decimation"])
         tv, dv, iv = _section(v, "target"), _section(v, "ds"), _section(v, "ik")
@@ -117,7 +127,6 @@ class GraspController(Node):
         self.target, self.ds, self.ik = self.loop.target, self.loop.ds, self.loop.ik  # read by diagnostics, tests
         self.stats = LoopStats(1.0 / v["rate_hz"])
         self._base = v["base_frame"]
-        self._shut_down = False
 
         self.command = CommandOutput(self, iv["command_interface"], len(iv["joint_names"]))
         cmd_topic = self.command.topic
@@ -152,6 +161,7 @@ class GraspController(Node):
                                   v["allowed_extra_publishers"], v["source_check_period_s"], self.loop.on_source_fault,
                                   on_check=self.ik.on_graph_check, settle_s=iv["startup_graph_wait_s"])
         self._timer = control_timer(self, self.stats.period_s, self._tick)
+        self._timer.cancel()  # runs from activate
         self.get_logger().info(
             f"DS {source}; model {kin.source}; {v['rate_hz']:g} Hz {iv['command_interface']} commands on "
             f"{self.resolve_topic_name(cmd_topic)}; Vicon {self.resolve_topic_name(io.VICON_TOPIC)}"
@@ -175,6 +185,8 @@ class GraspController(Node):
         self._gripper_pub.publish(Float64MultiArray(data=[float(x) for x in values]))
 
     def _on_vicon(self, header: Header, p_WO: np.ndarray, q_WO: np.ndarray) -> None:
+        if not self.active:  # inputs count from activate on
+            return
         now_ns = self._clock_ns()  # one clock read: decisions and the stamps of the two monitoring messages
         result = self.loop.on_vicon(now_ns * 1e-9, header.frame_id, stamp_to_s(header.stamp), p_WO, q_WO)
         if not result.accepted:
@@ -188,11 +200,15 @@ class GraspController(Node):
         self._target_pending = True  # published by a monitoring tick (not here: this callback delays a tick)
 
     def _on_joint_state(self, msg: JointState) -> None:
+        if not self.active:
+            return
         reason = self.loop.on_joint_state(self._now_s(), msg.name, msg.position, stamp_to_s(msg.header.stamp))
         if reason is not None:
             self.get_logger().warning(f"joint_states refused: {reason}; stopping", throttle_duration_sec=2.0)
 
     def _on_params_changed(self, changed: set[str]) -> None:
+        if self.loop is None or not self.configured:  # applied at the next configure
+            return
         v = self.params.values
         dv, iv, tv = _section(v, "ds"), _section(v, "ik"), _section(v, "target")
         self._monitor_decimation = int(v["monitor_decimation"])
@@ -205,7 +221,7 @@ class GraspController(Node):
     # -------------------------------------------------------------------------------- tick
 
     def _tick(self) -> None:
-        if self._shut_down:
+        if not self.active:  # a cycle already queued when the stop began must not undo the zeros
             return
         wall = time.perf_counter()
         self.stats.start(wall)
@@ -263,18 +279,23 @@ class GraspController(Node):
         response.success, response.message = self.ik.rearm()
         return response
 
-    def on_shutdown(self) -> None:
-        """Ramp the arm to rest (:meth:`CommandOutput.ramp_to_rest`) and release the gripper."""
-        if self._shut_down:
-            return
-        self._shut_down = True
+    def _activate(self) -> None:
+        self.ik.resume()
+        self._timer.reset()
+
+    def _deactivate(self) -> None:
+        """Ramp the arm to rest (:meth:`CommandOutput.ramp_to_rest`); the supervisor then holds it."""
         self._timer.cancel()
         self.command.ramp_to_rest(self.loop.ik, self._now_s, 1.0 / self.params["rate_hz"])
-        self.loop.shutdown()
+        self.status.set(self.loop.state.value, "inactive: holding the arm at rest")
 
-    def destroy_node(self) -> None:
-        self.on_shutdown()
-        super().destroy_node()
+    def _cleanup(self) -> None:
+        """Release the gripper (its connection, its worker thread)."""
+        if self.loop is not None:
+            self.loop.shutdown()
+        if self.sources is not None:
+            self.sources.destroy()
+        self.sources = None
 
 
 def main(args: list[str] | None = None) -> int:

@@ -27,13 +27,13 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from coupled_ds_ros.control.grasp_loop import MOVING_STATES
 from coupled_ds_ros.control.gripper import GripperBackend
+from coupled_ds_ros.control.ik_supervisor import IkSupervisor
 from coupled_ds_ros.control.state import State
 from coupled_ds_ros.core.kinematics import ArmKinematics
 from coupled_ds_ros.ros import ik_params as ikp
@@ -42,29 +42,37 @@ from coupled_ds_ros.ros.command_output import CommandOutput
 from coupled_ds_ros.ros.conversions import fill_pose, pose_to_arrays, stamp_to_s, twist_to_arrays
 from coupled_ds_ros.ros.graph_guard import GraphGuard
 from coupled_ds_ros.ros.gripper_backends import make_gripper_backend
+from coupled_ds_ros.ros.managed_node import ManagedNode
 from coupled_ds_ros.ros.params import DeclaredParams
 from coupled_ds_ros.ros.robot_model import RobotModelSource
-from coupled_ds_ros.ros.runtime import control_timer, sim_time_refusal, spin_until_shutdown
+from coupled_ds_ros.ros.runtime import control_timer, spin_until_shutdown
 from coupled_ds_ros.ros.status import StatusReporter
 
 PARAM_SPECS = ikp.PARAM_SPECS
 THROTTLE_S = 2.0
 
 
-class IkNode(Node):
-    """See the module docstring. ``kwargs`` go to ``rclpy.node.Node`` (context, parameter_overrides...)."""
+class IkNode(ManagedNode):
+    """See the module docstring. ``kwargs`` go to ``rclpy.node.Node`` (context, parameter_overrides...).
+
+    A managed node (:mod:`coupled_ds_ros.ros.managed_node`): configure builds the model, the supervisor and the
+    gripper connection (a socket gripper is activated then); activate accepts inputs and starts the timer;
+    deactivate ramps the arm to rest and holds it (:meth:`IkSupervisor.begin_stop`).
+    """
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("ik_node", **kwargs)
-        if reason := sim_time_refusal(self):
-            raise ValueError(reason)
         self.params = DeclaredParams(self, PARAM_SPECS, ikp.validate, self._on_params_changed)
+        self.supervisor: IkSupervisor | None = None
+        self.sources: GraphGuard | None = None
+        self._ever_moved = False
+        self.start_managed()
+
+    def _configure(self) -> None:
         p = self.params.values
         self._configured_kin = ikp.kinematics_from(p, *ikp.configured_urdf(p))
         self._gripper_pub = self.create_publisher(Float64MultiArray, p["gripper_topic"], io.command_qos())
         self.supervisor = ikp.supervisor_from(p, self._configured_kin, self._make_backend(p))
-        self._ever_moved = False
-        self._shut_down = False
 
         self.command = CommandOutput(self, p["command_interface"], len(p["joint_names"]))
         topic = self.command.topic
@@ -84,6 +92,7 @@ class IkNode(Node):
         self.create_service(Trigger, io.REARM_SERVICE, self._on_rearm)
         self.model = RobotModelSource(self, p, self._configured_kin, self.supervisor, lambda: self._ever_moved)
         self._timer = control_timer(self, 1.0 / p["rate_hz"], self._tick)
+        self._timer.cancel()  # runs from activate
         # joint_states may have several publishers (a gripper's broadcaster): the merge catches a second arm source
         inputs = (io.TWIST_TOPIC, io.TARGET_TOPIC, io.TARGET_TWIST_TOPIC)
         if p["source_check_period_s"] > 0:  # zeros until a check after discovery settled: no second ik_node
@@ -98,6 +107,24 @@ class IkNode(Node):
             f"{p['rate_hz']:g} Hz {p['command_interface']} commands on {self.resolve_topic_name(topic)}; "
             f"gripper backend {p['gripper_backend']}"
         )
+
+    def _activate(self) -> None:
+        self.supervisor.resume()
+        self._timer.reset()
+
+    def _deactivate(self) -> None:
+        """Ramp the arm to rest (:meth:`CommandOutput.ramp_to_rest`); the supervisor then holds it."""
+        self._timer.cancel()
+        self.command.ramp_to_rest(self.supervisor, self._now_s, 1.0 / self.params["rate_hz"])
+        self.status.set(self.supervisor.state.value, "inactive: holding the arm at rest")
+
+    def _cleanup(self) -> None:
+        """Release the gripper (its connection, its worker thread)."""
+        if self.supervisor is not None:
+            self.supervisor.shutdown()
+        if self.sources is not None:
+            self.sources.destroy()
+        self.supervisor = self.sources = None
 
     # ----------------------------------------------------------------------------- helpers
 
@@ -116,37 +143,49 @@ class IkNode(Node):
         self._gripper_pub.publish(Float64MultiArray(data=[float(v) for v in values]))
 
     def _on_params_changed(self, changed: set[str]) -> None:
+        if self.supervisor is None or not self.configured:  # applied at the next configure
+            return
         p = self.params.values
         ikp.reconfigure_supervisor(self.supervisor, p, changed, lambda: self._make_backend(p))
         if "rate_hz" in changed:
             self.destroy_timer(self._timer)
             self._timer = control_timer(self, 1.0 / p["rate_hz"], self._tick)
+            if not self.active:
+                self._timer.cancel()
 
     # ------------------------------------------------------------------------------ inputs
 
     def _on_joint_state(self, msg: JointState) -> None:
+        if not self.active:  # inputs count from activate on
+            return
         reason = self.supervisor.on_joint_state(self._now_s(), msg.name, msg.position, stamp_to_s(msg.header.stamp))
         if reason is None and stamp_to_s(msg.header.stamp) > 0.0:
             self._joint_stamp = msg.header.stamp
         self._refused(io.JOINT_STATES_TOPIC, reason and f"{reason}; stopping")
 
     def _on_twist(self, msg: TwistStamped) -> None:
+        if not self.active:  # inputs count from activate on
+            return
         v, w = twist_to_arrays(msg.twist)
         reason = self.supervisor.on_twist(self._now_s(), msg.header.frame_id, stamp_to_s(msg.header.stamp), v, w)
         self._refused(io.TWIST_TOPIC, reason and f"{reason}; stopping")
 
     def _on_target(self, msg: PoseStamped) -> None:
+        if not self.active:  # inputs count from activate on
+            return
         p, q = pose_to_arrays(msg.pose)
         self._refused(io.TARGET_TOPIC, self.supervisor.on_target(self._now_s(), msg.header.frame_id, p, q))
 
     def _on_target_twist(self, msg: TwistStamped) -> None:
+        if not self.active:  # inputs count from activate on
+            return
         v, w = twist_to_arrays(msg.twist)
         self._refused(io.TARGET_TWIST_TOPIC, self.supervisor.on_target_twist(self._now_s(), v, w))
 
     # ------------------------------------------------------------------------------- cycle
 
     def _tick(self) -> None:
-        if self._shut_down:  # a cycle already queued when shutdown began must not undo the zeros
+        if not self.active:  # a cycle already queued when the stop began must not undo the zeros
             return
         out = self.supervisor.step(self._now_s())
         self.command.publish(out.command)
@@ -176,19 +215,6 @@ class IkNode(Node):
     def _on_rearm(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         response.success, response.message = self.supervisor.rearm()
         return response
-
-    def on_shutdown(self) -> None:
-        """Ramp the arm to rest (:meth:`CommandOutput.ramp_to_rest`) and release the gripper."""
-        if self._shut_down:
-            return
-        self._shut_down = True
-        self._timer.cancel()
-        self.command.ramp_to_rest(self.supervisor, self._now_s, 1.0 / self.params["rate_hz"])
-        self.supervisor.shutdown()
-
-    def destroy_node(self) -> None:
-        self.on_shutdown()
-        super().destroy_node()
 
     # --------------------------------------------------------------------------- accessors
 

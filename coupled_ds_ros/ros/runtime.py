@@ -2,7 +2,7 @@
 
 - :func:`spin_until_shutdown`: one node per process; one clean stop on Ctrl-C / SIGTERM however many
   signals arrive (a terminal's Ctrl-C reaches every process of ``ros2 launch``, then launch sends its own);
-  ``on_shutdown()`` (zeros) while the context is still valid; exit 0.
+  ``stop_for_exit()`` (zeros) while the context is still valid; exit 0.
 - :func:`control_timer`: the timer of a control loop.
 - :func:`check_compiled_tick`: the DS tick measured at start-up; a loud warning without numba, a refusal
   when the configured rate cannot be held.
@@ -77,12 +77,12 @@ def spin_until_shutdown(node_factory: Callable[..., Node], args: list[str] | Non
     published after Ctrl-C. Ours stops the spin instead: while the node is being built, the first
     SIGINT/SIGTERM interrupts the start-up; once it spins, a signal only sets a flag that ends the
     spin loop (at most ``0.1 s`` later). Every further signal only sets the flag again, so a second
-    Ctrl-C — or launch's own SIGINT right after the terminal's — cannot interrupt ``on_shutdown()``
+    Ctrl-C — or launch's own SIGINT right after the terminal's — cannot interrupt ``stop_for_exit()``
     (zeros) or ``destroy_node()``. A clean stop exits 0.
 
     Start-up errors a user causes (bad parameters, missing files) print one line ``error: …`` and
     exit 1; anything else that escapes (a bug) prints its traceback to stderr and exits 1. Either way
-    the node's ``on_shutdown()`` runs if the node was built.
+    the node's ``stop_for_exit()`` runs if the node was built.
     """
     import signal
 
@@ -144,10 +144,10 @@ def spin_until_shutdown(node_factory: Callable[..., Node], args: list[str] | Non
         # Stopping now: further signals are ignored (rclpy's shutdown would put back handlers that raise).
         _ignore_stop_signals()
         if node is not None:
-            on_shutdown = getattr(node, "on_shutdown", None)
-            if on_shutdown is not None and rclpy.ok():
+            stop_for_exit = getattr(node, "stop_for_exit", None)
+            if stop_for_exit is not None and rclpy.ok():
                 try:
-                    on_shutdown()
+                    stop_for_exit()
                 except Exception as exc:
                     print(f"error during shutdown: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
                     traceback.print_exc()

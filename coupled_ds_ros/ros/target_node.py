@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
-from rclpy.node import Node
 from std_msgs.msg import Header
 
 from coupled_ds_ros.control.grasp_loop import target_update
@@ -39,8 +38,9 @@ from coupled_ds_ros.ros.conversions import (
     transform_to_arrays,
 )
 from coupled_ds_ros.ros.graph_guard import GraphGuard
+from coupled_ds_ros.ros.managed_node import ManagedNode
 from coupled_ds_ros.ros.params import DeclaredParams
-from coupled_ds_ros.ros.runtime import sim_time_refusal, spin_until_shutdown
+from coupled_ds_ros.ros.runtime import spin_until_shutdown
 from coupled_ds_ros.ros.status import StatusReporter
 from coupled_ds_ros.ros.target_params import (  # noqa: F401  (re-exported for in-process simulations)
     DEFAULT_GRASP_QUAT_WXYZ,
@@ -58,19 +58,26 @@ TARGET_TOPIC = io.TARGET_TOPIC
 TARGET_TWIST_TOPIC = io.TARGET_TWIST_TOPIC
 
 
-class TargetNode(Node):
-    """See the module docstring. ``kwargs`` go to :class:`rclpy.node.Node` (context, parameter_overrides…)."""
+class TargetNode(ManagedNode):
+    """See the module docstring. ``kwargs`` go to :class:`rclpy.node.Node` (context, parameter_overrides…).
+
+    A managed node (:mod:`coupled_ds_ros.ros.managed_node`): configure builds the monitor and the topics;
+    activate accepts Vicon poses; deactivate publishes a zero target twist (if tracking) and stops.
+    """
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("target_node", **kwargs)
-        if reason := sim_time_refusal(self):
-            raise ValueError(reason)
         self.params = DeclaredParams(self, PARAMS, validate=validate, on_change=self._on_params_changed)
-        p = self.params.values
-        self.monitor = monitor_from(p)
+        self.monitor = monitor_from(self.params.values)
         self.zero_twists_published = 0
         self.predictions_published = 0  # extrapolated targets published through dropouts
         self._extrapolations_logged = 0
+        self.sources: GraphGuard | None = None
+        self.start_managed()
+
+    def _configure(self) -> None:
+        p = self.params.values
+        self.monitor = monitor_from(p)
         self._pub_target = self.create_publisher(PoseStamped, io.TARGET_TOPIC, 10)
         self._pub_twist = self.create_publisher(TwistStamped, io.TARGET_TWIST_TOPIC, 10)
         self.status = StatusReporter(self, "vicon", values=self._diagnostics, initial="WAITING_FOR_TARGET",
@@ -80,14 +87,33 @@ class TargetNode(Node):
         else:
             self._sub = self.create_subscription(PoseStamped, io.VICON_TOPIC, self._on_pose, io.sensor_qos())
         self._timer = self.create_timer(1.0 / p["status_rate_hz"], self._on_timer)
-        self.sources = GraphGuard(self, (io.VICON_TOPIC,), (io.TARGET_TOPIC, io.TARGET_TWIST_TOPIC),
-                                  p["allowed_extra_publishers"], p["source_check_period_s"],
-                                  lambda reason: setattr(self.monitor, "source_fault", reason))
+        self._timer.cancel()  # runs from activate
+        self.sources = self._make_guard(p)
         self.get_logger().info(
             f"listening on {self.resolve_topic_name(io.VICON_TOPIC)}; publishing "
             f"{self.resolve_topic_name(io.TARGET_TOPIC)}, {self.resolve_topic_name(io.TARGET_TWIST_TOPIC)} in "
             f"'{p['base_frame']}'; timeout {p['timeout_s']} s"
         )
+
+    def _make_guard(self, p: dict[str, Any]) -> GraphGuard:
+        return GraphGuard(self, (io.VICON_TOPIC,), (io.TARGET_TOPIC, io.TARGET_TWIST_TOPIC),
+                          p["allowed_extra_publishers"], p["source_check_period_s"],
+                          lambda reason: setattr(self.monitor, "source_fault", reason))
+
+    def _activate(self) -> None:
+        self._timer.reset()
+
+    def _deactivate(self) -> None:
+        """The target stops moving (a zero target twist if tracking); no further targets."""
+        self._timer.cancel()
+        if self.monitor.state is State.TRACKING:
+            self._publish_zero_twist()
+        self.status.set(self.monitor.state.value, "inactive: publishing no target")
+
+    def _cleanup(self) -> None:
+        if self.sources is not None:
+            self.sources.destroy()
+        self.sources = None
 
     @property
     def tracker(self):
@@ -116,6 +142,8 @@ class TargetNode(Node):
         self._on_sample(msg.header, *pose_to_arrays(msg.pose))
 
     def _on_sample(self, header: Header, p_WO: np.ndarray, q_WO: np.ndarray) -> None:
+        if not self.active:  # poses count from activate on
+            return
         stamp = header.stamp
         result = self.monitor.on_pose(self._now_s(), header.frame_id, stamp_to_s(stamp), p_WO, q_WO)
         if stamp.sec == 0 and stamp.nanosec == 0:  # an unstamped source (allowed by allow_unstamped)
@@ -136,6 +164,8 @@ class TargetNode(Node):
         self._pub_twist.publish(make_twist_stamped(frame, stamp, result.v_grasp_base, result.omega_grasp_base))
 
     def _on_timer(self) -> None:
+        if not self.active:
+            return
         now_s = self._now_s()
         stale_after_s = self.monitor.stale_after_s()
         step = self.monitor.step(now_s)
@@ -180,20 +210,17 @@ class TargetNode(Node):
         self._publish_update(None, (zero, zero))
 
     def _on_params_changed(self, names: set[str]) -> None:
+        if not self.configured:  # applied at the next configure
+            return
         p = self.params.values
         reconfigure_monitor(self.monitor, p)
         if "status_rate_hz" in names:
             self.destroy_timer(self._timer)
             self._timer = self.create_timer(1.0 / p["status_rate_hz"], self._on_timer)
+            if not self.active:
+                self._timer.cancel()
         self.sources.destroy()  # the old guard's timer would keep judging with the old settings
-        self.sources = GraphGuard(self, (io.VICON_TOPIC,), (io.TARGET_TOPIC, io.TARGET_TWIST_TOPIC),
-                                  p["allowed_extra_publishers"], p["source_check_period_s"],
-                                  lambda reason: setattr(self.monitor, "source_fault", reason))
-
-    def on_shutdown(self) -> None:
-        """Called by :func:`spin_until_shutdown` while the context is valid: the target stops moving."""
-        if self.monitor.state is State.TRACKING:
-            self._publish_zero_twist()
+        self.sources = self._make_guard(p)
 
 
 def main(args: list[str] | None = None) -> int:

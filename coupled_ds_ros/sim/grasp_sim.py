@@ -105,9 +105,9 @@ class _ComposedViews:
     late_cycles = property(lambda self: self._c.stats.late_cycles)
     ticks = property(lambda self: self._c.stats.ticks)
 
-    def on_shutdown(self) -> None:
+    def stop_for_exit(self) -> None:
         if self._part == "ik":
-            self._c.on_shutdown()
+            self._c.stop_for_exit()
 
 
 def bag_topics() -> tuple[tuple[str, Any], ...]:
@@ -383,8 +383,8 @@ class GraspSim:
                           f"error {r[18] * 100:6.2f} cm {math.degrees(r[19]):6.1f} deg", flush=True)  # fmt: skip
                     next_print += 1.0
         finally:
-            self.ik.on_shutdown()  # zeros, as on a real robot
-            self.ds.on_shutdown()
+            self.ik.stop_for_exit()  # zeros, as on a real robot
+            self.ds.stop_for_exit()
         return Run(self.report(), self.rows)
 
     def report(self) -> dict[str, Any]:
