@@ -76,6 +76,7 @@ setup(
             "ds_node = coupled_ds_ros.ros.ds_node:main",
             "ik_node = coupled_ds_ros.ros.ik_node:main",
             "grasp_controller = coupled_ds_ros.ros.grasp_controller:main",
+            "lifecycle_manager = coupled_ds_ros.ros.lifecycle_manager:main",
             "fake_vicon = coupled_ds_ros.sim.fake_vicon:main",
             "ur5e_sim = coupled_ds_ros.sim.ur5e_sim:main",
             "grasp_sim = coupled_ds_ros.sim.grasp_sim:main",

@@ -23,68 +23,48 @@ bridge outside the namespace. ``<node>_params:=FILE`` replaces a node's paramete
 every node cleanly (zeros on the command topics, exit 0).
 
 The control nodes are managed (lifecycle) nodes (docs/design.md §3.6). By default each one configures and
-activates itself (its ``autostart`` parameter). ``autostart:=false`` starts them unconfigured and this launch
-file brings them up in order, each transition after the previous one succeeded: target_node configure →
-activate, then ds_node, then ik_node last (the node that moves the arm); ``composed:=true`` brings up
-grasp_controller alone. ``ros2 lifecycle get /ik_node`` then says ``active``; ``ros2 lifecycle set /ik_node
+activates itself (its ``autostart`` parameter). ``autostart:=false`` starts them unconfigured and
+``lifecycle_manager`` brings them up in order, each transition after the previous one succeeded: target_node
+configure → activate, then ds_node, then ik_node last (the node that moves the arm); ``composed:=true``
+brings up grasp_controller alone. ``ros2 lifecycle get /ik_node`` then says ``active``; ``ros2 lifecycle set /ik_node
 deactivate`` ramps the arm to rest and holds it there, ``activate`` lets it move again.
 """
 
 from launch import LaunchContext, LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.conditions import IfCondition
-from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
-from launch_ros.actions import LifecycleNode, Node
-from launch_ros.event_handlers import OnStateTransition
-from launch_ros.events.lifecycle import ChangeState
+from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
-from lifecycle_msgs.msg import Transition
 
 PACKAGE = "coupled_ds_ros"
 VICON_TOPIC = "vicon/bottle/bottle"  # coupled_ds_ros.ros.interfaces.VICON_TOPIC (relative)
 CONTROL_NODES = ("target_node", "ds_node", "ik_node")
 COMPOSED = "grasp_controller"
+MANAGER = "lifecycle_manager"  # autostart:=false: configures and activates the control nodes in order
 SIM_NODES = ("fake_vicon", "ur5e_sim")
 SCENARIOS = ("static", "carried", "occluded", "noisy", "teleport")
 
 
-def _transition(node: LifecycleNode, transition_id: int) -> EmitEvent:
-    return EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node), transition_id=transition_id))
-
-
-def _bring_up_in_order(nodes: list[LifecycleNode]) -> list:
-    """Configure then activate each node, the next one only once the previous one is active."""
-    actions: list = [_transition(nodes[0], Transition.TRANSITION_CONFIGURE)]
-    for i, node in enumerate(nodes):
-        actions.append(RegisterEventHandler(OnStateTransition(
-            target_lifecycle_node=node, start_state="configuring", goal_state="inactive",
-            entities=[_transition(node, Transition.TRANSITION_ACTIVATE)])))
-        if i + 1 < len(nodes):
-            actions.append(RegisterEventHandler(OnStateTransition(
-                target_lifecycle_node=node, start_state="activating", goal_state="active",
-                entities=[_transition(nodes[i + 1], Transition.TRANSITION_CONFIGURE)])))
-    return actions
-
-
-def _control_nodes(context: LaunchContext, common: dict) -> list:
-    """target_node, ds_node, ik_node (or grasp_controller): self-starting, or brought up here in order."""
+def _control_nodes(context: LaunchContext, common: dict) -> list[Node]:
+    """target_node, ds_node, ik_node (or grasp_controller): self-starting, or brought up by lifecycle_manager."""
     autostart = context.perform_substitution(LaunchConfiguration("autostart")) == "true"
     composed = context.perform_substitution(LaunchConfiguration("composed")) == "true"
     vicon = [(VICON_TOPIC, LaunchConfiguration("vicon_topic"))]
     model = LaunchConfiguration("model_path")
-    if composed:
-        specs = [("grasp_controller", {"ds.model_path": model}, vicon)]
-    else:
-        specs = [("target_node", {}, vicon), ("ds_node", {"model_path": model}, []), ("ik_node", {}, [])]
-    action = Node if autostart else LifecycleNode
+    extra = {"target_node": {}, "ds_node": {"model_path": model}, "ik_node": {}, COMPOSED: {"ds.model_path": model}}
+    remap = {"target_node": vicon, COMPOSED: vicon}
+    order = (COMPOSED,) if composed else CONTROL_NODES  # the node that moves the arm last
     nodes = [
-        action(package=PACKAGE, executable=exe, name=exe, output="screen", namespace=LaunchConfiguration("namespace"),
-               parameters=[LaunchConfiguration(f"{exe}_params"), {**common, **extra, "autostart": autostart}],
-               remappings=remap)
-        for exe, extra, remap in specs
+        Node(package=PACKAGE, executable=exe, name=exe, output="screen", namespace=LaunchConfiguration("namespace"),
+             parameters=[LaunchConfiguration(f"{exe}_params"), {**common, **extra[exe], "autostart": autostart}],
+             remappings=remap.get(exe, []))
+        for exe in order
     ]  # fmt: skip
-    return nodes if autostart else [*nodes, *_bring_up_in_order(nodes)]
+    if not autostart:
+        nodes.append(Node(package=PACKAGE, executable=MANAGER, name=MANAGER, output="screen",
+                          namespace=LaunchConfiguration("namespace"), parameters=[{"node_names": list(order)}]))
+    return nodes
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -116,7 +96,7 @@ def generate_launch_description() -> LaunchDescription:
                               description="fitted model (.npz); empty: fit the default demonstration"),
         DeclareLaunchArgument("autostart", default_value="true", choices=["true", "false"],
                               description="each control node configures and activates itself; false: they "
-                                          "start unconfigured and this file brings them up in order"),
+                                          "start unconfigured and lifecycle_manager brings them up in order"),
         DeclareLaunchArgument("use_sim_time", default_value="false", choices=["true", "false"],
                               description="simulated time; the nodes refuse it at start-up with the reason "
                                           "(freshness is judged on the system clock, nothing publishes /clock)"),

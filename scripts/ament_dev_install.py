@@ -18,8 +18,8 @@ import sys
 from pathlib import Path
 
 PACKAGE = "coupled_ds_ros"
-EXECUTABLES = ("target_node", "ds_node", "ik_node", "grasp_controller", "fake_vicon", "ur5e_sim", "ur5e_mujoco",
-               "grasp_sim", "coupled-ds")
+EXECUTABLES = ("target_node", "ds_node", "ik_node", "grasp_controller", "lifecycle_manager", "fake_vicon", "ur5e_sim",
+               "ur5e_mujoco", "grasp_sim", "coupled-ds")
 SHARED = ("package.xml", "config", "launch", "urdf")
 
 

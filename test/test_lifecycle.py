@@ -42,7 +42,8 @@ def _lifecycle_get(h: Harness) -> str:
 
 
 def _lifecycle_set(h: Harness, transition_id: int) -> bool:
-    return _call(h, ChangeState, "/ik_node/change_state", ChangeState.Request(transition=Transition(id=transition_id))).success
+    request = ChangeState.Request(transition=Transition(id=transition_id))
+    return _call(h, ChangeState, "/ik_node/change_state", request).success
 
 
 def test_with_autostart_false_ik_node_waits_unconfigured_and_commands_nothing(make):
@@ -132,7 +133,8 @@ def test_ds_and_target_nodes_publish_nothing_while_inactive(ros_context, default
 
 
 def test_grasp_controller_is_managed_too(ros_context, default_ds):
-    node = GraspController(ds=default_ds, context=ros_context, parameter_overrides=[Parameter("autostart", value=False)])
+    manual = [Parameter("autostart", value=False)]
+    node = GraspController(ds=default_ds, context=ros_context, parameter_overrides=manual)
     try:
         assert node.lifecycle_state == "unconfigured" and node.loop is None
         node.bring_up()
@@ -153,3 +155,57 @@ def test_bring_up_raises_a_transition_error_when_a_transition_is_refused(ros_con
             node.bring_up()
     finally:
         node.destroy_node()
+
+
+def _manager(ros_context, nodes, **timeouts):
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from coupled_ds_ros.ros.lifecycle_manager import LifecycleBringUp
+
+    manager = Node("lifecycle_manager", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    for node in (*nodes, manager):
+        executor.add_node(node)
+    return manager, executor, LifecycleBringUp(manager, [n.get_name() for n in nodes], **timeouts)
+
+
+def test_lifecycle_manager_configures_and_activates_the_nodes_in_order(ros_context, default_ds):
+    manual = [Parameter("autostart", value=False)]
+    target = TargetNode(context=ros_context, parameter_overrides=manual)
+    ds_node = DsNode(ds=default_ds, context=ros_context, parameter_overrides=manual)
+    order: list[tuple[str, str]] = []
+    for node in (target, ds_node):  # record the transitions as they happen
+        for label in ("configure", "activate"):
+            inner = getattr(node, f"_{label}")
+            setattr(node, f"_{label}", lambda inner=inner, node=node, label=label: (
+                order.append((node.get_name(), label)), inner())[1])
+    manager, executor, bring_up = _manager(ros_context, [target, ds_node], transition_timeout_s=30.0)
+    try:
+        bring_up.run(executor)
+        assert target.lifecycle_state == ds_node.lifecycle_state == "active"
+        assert order == [("target_node", "configure"), ("target_node", "activate"),
+                         ("ds_node", "configure"), ("ds_node", "activate")]
+        bring_up.run(executor)  # already active: nothing to do, no error
+    finally:
+        executor.shutdown()
+        for node in (manager, target, ds_node):
+            node.destroy_node()
+
+
+def test_lifecycle_manager_stops_at_a_node_that_refuses_configure(ros_context, tmp_path):
+    from coupled_ds_ros.ros.lifecycle_manager import BringUpError
+
+    bad = tmp_path / "bad.npz"
+    bad.write_text("not a model")
+    ds_node = DsNode(context=ros_context, parameter_overrides=[Parameter("autostart", value=False),
+                                                               Parameter("model_path", value=str(bad))])
+    manager, executor, bring_up = _manager(ros_context, [ds_node], transition_timeout_s=30.0)
+    try:
+        with pytest.raises(BringUpError, match="ds_node refused configure"):
+            bring_up.run(executor)
+        assert ds_node.lifecycle_state == "unconfigured"
+    finally:
+        executor.shutdown()
+        manager.destroy_node()
+        ds_node.destroy_node()

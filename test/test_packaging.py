@@ -19,7 +19,8 @@ from std_msgs.msg import Float64MultiArray, String
 from coupled_ds_ros.ros.interfaces import command_qos, sensor_qos
 
 PACKAGE = "coupled_ds_ros"
-EXECUTABLES = ("target_node", "ds_node", "ik_node", "fake_vicon", "ur5e_sim", "grasp_sim", "coupled-ds")
+EXECUTABLES = ("target_node", "ds_node", "ik_node", "lifecycle_manager", "fake_vicon", "ur5e_sim", "grasp_sim",
+               "coupled-ds")
 CHECKOUT = Path(__file__).resolve().parent.parent
 SOURCES = ("package.xml", "setup.py", "setup.cfg", "pytest.ini", "resource", "coupled_ds_ros", "config", "launch",
            "urdf", "test")  # fmt: skip
@@ -96,12 +97,18 @@ def test_every_executable_is_where_ros2_run_looks_for_it():
 
 
 def test_launch_file_names_existing_executables_and_parameter_files():
-    source = (CHECKOUT / "launch" / "grasp.launch.py").read_text()
-    tree = ast.parse(source)
-    names = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
-             and getattr(n.func, "id", "") == "node" and n.args}  # fmt: skip
-    assert names == {"target_node", "ds_node", "ik_node", "grasp_controller", "fake_vicon", "ur5e_sim"}
-    for name in names:
+    tree = ast.parse((CHECKOUT / "launch" / "grasp.launch.py").read_text())
+    constants = {t.id: ast.literal_eval(n.value) for n in tree.body if isinstance(n, ast.Assign)
+                 for t in n.targets if isinstance(t, ast.Name) and t.id.isupper()}  # fmt: skip
+    sims = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
+            and getattr(n.func, "id", "") == "node" and n.args}  # fmt: skip
+    control = {*constants["CONTROL_NODES"], constants["COMPOSED"]}
+    assert control == {"target_node", "ds_node", "ik_node", "grasp_controller"}
+    assert sims == set(constants["SIM_NODES"]) == {"fake_vicon", "ur5e_sim"}
+    scripts = (CHECKOUT / "setup.py").read_text()
+    for name in control | sims | {constants["MANAGER"]}:
+        assert f'"{name} = coupled_ds_ros.' in scripts, f"{name} is not a console script"
+    for name in control | sims:
         assert (CHECKOUT / "config" / f"{name}.yaml").is_file()
 
 

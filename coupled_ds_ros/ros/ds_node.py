@@ -122,9 +122,9 @@ class DsNode(ManagedNode):
         self.stats = LoopStats(1.0 / self.params["rate_hz"])
 
         qos = io.sensor_qos()
-        self.create_subscription(PoseStamped, io.TARGET_TOPIC, self._on_target, qos)
-        self.create_subscription(TwistStamped, io.TARGET_TWIST_TOPIC, self._on_target_twist, qos)
-        self.create_subscription(PoseStamped, io.EE_POSE_TOPIC, self._on_ee_pose, qos)
+        self.create_subscription(PoseStamped, io.TARGET_TOPIC, self.gated(self._on_target), qos)
+        self.create_subscription(TwistStamped, io.TARGET_TWIST_TOPIC, self.gated(self._on_target_twist), qos)
+        self.create_subscription(PoseStamped, io.EE_POSE_TOPIC, self.gated(self._on_ee_pose), qos)
         self._unstamped = self.params["publish_unstamped"]
         self._twist_msg = Twist() if self._unstamped else TwistStamped()  # reused: no allocation per tick
         self._twist_pub = self.create_publisher(type(self._twist_msg), io.TWIST_TOPIC, 10)
@@ -142,8 +142,8 @@ class DsNode(ManagedNode):
             f"'{self.params['base_frame']}'"
         )
 
-    def _activate(self) -> None:
-        self._timer.reset()  # inputs held from before a deactivate are judged by their age, as always
+    def _activate(self) -> None:  # inputs held from before a deactivate are judged by their age, as always
+        self._timer.reset()
 
     def _deactivate(self) -> None:
         """Zero twist (three times: one may be lost), so a downstream IK node that still runs stops the arm."""
@@ -157,9 +157,7 @@ class DsNode(ManagedNode):
             self.markers.stop()
         if self.sources is not None:
             self.sources.destroy()
-        self.markers = self.sources = None
-
-    # ------------------------------------------------------------------------ inputs → controller
+        self.markers = self.sources = None  # the controller stays: its last state is still read
 
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -169,20 +167,14 @@ class DsNode(ManagedNode):
             self.get_logger().warning(f"{what} refused: {reason}", throttle_duration_sec=THROTTLE_S)
 
     def _on_target(self, msg: PoseStamped) -> None:
-        if not self.active:  # inputs count from activate on
-            return
         p, q = pose_to_arrays(msg.pose)
         self._refused("target", self.controller.on_target(self._now_s(), msg.header.frame_id, p, q))
 
     def _on_target_twist(self, msg: TwistStamped) -> None:
-        if not self.active:  # inputs count from activate on
-            return
         v, w = twist_to_arrays(msg.twist)
         self._refused("target twist", self.controller.on_target_twist(self._now_s(), msg.header.frame_id, v, w))
 
     def _on_ee_pose(self, msg: PoseStamped) -> None:
-        if not self.active:  # inputs count from activate on
-            return
         p, q = pose_to_arrays(msg.pose)
         self._refused("end-effector pose", self.controller.on_ee_pose(self._now_s(), msg.header.frame_id, p, q))
 

@@ -147,11 +147,12 @@ class GraspController(ManagedNode):
         qos = io.sensor_qos()
         if tv["input_type"] == "transform":
             self.create_subscription(TransformStamped, io.VICON_TOPIC,
-                                     lambda m: self._on_vicon(m.header, *transform_to_arrays(m.transform)), qos)
+                                     self.gated(lambda m: self._on_vicon(m.header, *transform_to_arrays(m.transform))),
+                                     qos)
         else:
             self.create_subscription(PoseStamped, io.VICON_TOPIC,
-                                     lambda m: self._on_vicon(m.header, *pose_to_arrays(m.pose)), qos)
-        self.create_subscription(JointState, io.JOINT_STATES_TOPIC, self._on_joint_state, qos)
+                                     self.gated(lambda m: self._on_vicon(m.header, *pose_to_arrays(m.pose))), qos)
+        self.create_subscription(JointState, io.JOINT_STATES_TOPIC, self.gated(self._on_joint_state), qos)
         self.create_service(Trigger, io.REARM_SERVICE, self._on_rearm)
         self.model = RobotModelSource(self, iv, kin, self.ik, lambda: self.loop.ever_moved)
         if v["source_check_period_s"] > 0:  # as ik_node: zeros until a check after discovery settled
@@ -185,8 +186,6 @@ class GraspController(ManagedNode):
         self._gripper_pub.publish(Float64MultiArray(data=[float(x) for x in values]))
 
     def _on_vicon(self, header: Header, p_WO: np.ndarray, q_WO: np.ndarray) -> None:
-        if not self.active:  # inputs count from activate on
-            return
         now_ns = self._clock_ns()  # one clock read: decisions and the stamps of the two monitoring messages
         result = self.loop.on_vicon(now_ns * 1e-9, header.frame_id, stamp_to_s(header.stamp), p_WO, q_WO)
         if not result.accepted:
@@ -200,8 +199,6 @@ class GraspController(ManagedNode):
         self._target_pending = True  # published by a monitoring tick (not here: this callback delays a tick)
 
     def _on_joint_state(self, msg: JointState) -> None:
-        if not self.active:
-            return
         reason = self.loop.on_joint_state(self._now_s(), msg.name, msg.position, stamp_to_s(msg.header.stamp))
         if reason is not None:
             self.get_logger().warning(f"joint_states refused: {reason}; stopping", throttle_duration_sec=2.0)

@@ -85,10 +85,10 @@ class IkNode(ManagedNode):
                                      grasp_gate=lambda: self.supervisor.grasp_gate(self._now_s()))
 
         qos = io.sensor_qos()
-        self.create_subscription(JointState, io.JOINT_STATES_TOPIC, self._on_joint_state, qos)
-        self.create_subscription(TwistStamped, io.TWIST_TOPIC, self._on_twist, qos)
-        self.create_subscription(PoseStamped, io.TARGET_TOPIC, self._on_target, qos)
-        self.create_subscription(TwistStamped, io.TARGET_TWIST_TOPIC, self._on_target_twist, qos)
+        self.create_subscription(JointState, io.JOINT_STATES_TOPIC, self.gated(self._on_joint_state), qos)
+        self.create_subscription(TwistStamped, io.TWIST_TOPIC, self.gated(self._on_twist), qos)
+        self.create_subscription(PoseStamped, io.TARGET_TOPIC, self.gated(self._on_target), qos)
+        self.create_subscription(TwistStamped, io.TARGET_TWIST_TOPIC, self.gated(self._on_target_twist), qos)
         self.create_service(Trigger, io.REARM_SERVICE, self._on_rearm)
         self.model = RobotModelSource(self, p, self._configured_kin, self.supervisor, lambda: self._ever_moved)
         self._timer = control_timer(self, 1.0 / p["rate_hz"], self._tick)
@@ -124,7 +124,7 @@ class IkNode(ManagedNode):
             self.supervisor.shutdown()
         if self.sources is not None:
             self.sources.destroy()
-        self.supervisor = self.sources = None
+        self.sources = None  # the supervisor stays: its last state is still read (tests, grasp_sim)
 
     # ----------------------------------------------------------------------------- helpers
 
@@ -156,29 +156,21 @@ class IkNode(ManagedNode):
     # ------------------------------------------------------------------------------ inputs
 
     def _on_joint_state(self, msg: JointState) -> None:
-        if not self.active:  # inputs count from activate on
-            return
         reason = self.supervisor.on_joint_state(self._now_s(), msg.name, msg.position, stamp_to_s(msg.header.stamp))
         if reason is None and stamp_to_s(msg.header.stamp) > 0.0:
             self._joint_stamp = msg.header.stamp
         self._refused(io.JOINT_STATES_TOPIC, reason and f"{reason}; stopping")
 
     def _on_twist(self, msg: TwistStamped) -> None:
-        if not self.active:  # inputs count from activate on
-            return
         v, w = twist_to_arrays(msg.twist)
         reason = self.supervisor.on_twist(self._now_s(), msg.header.frame_id, stamp_to_s(msg.header.stamp), v, w)
         self._refused(io.TWIST_TOPIC, reason and f"{reason}; stopping")
 
     def _on_target(self, msg: PoseStamped) -> None:
-        if not self.active:  # inputs count from activate on
-            return
         p, q = pose_to_arrays(msg.pose)
         self._refused(io.TARGET_TOPIC, self.supervisor.on_target(self._now_s(), msg.header.frame_id, p, q))
 
     def _on_target_twist(self, msg: TwistStamped) -> None:
-        if not self.active:  # inputs count from activate on
-            return
         v, w = twist_to_arrays(msg.twist)
         self._refused(io.TARGET_TWIST_TOPIC, self.supervisor.on_target_twist(self._now_s(), v, w))
 

@@ -31,6 +31,7 @@ clock.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -100,6 +101,16 @@ class ManagedNode(LifecycleNode):
             if result != SUCCESS:
                 error, self._error = self._error, None
                 raise error if error is not None else TransitionError(f"{self.get_name()}: {name} failed")
+
+    def gated(self, callback: Callable[[Any], None]) -> Callable[[Any], None]:
+        """``callback`` for a control input's subscription: messages count only while active (one rule for
+        every node; a latched input such as ``/robot_description`` is subscribed without it)."""
+
+        def gate(msg: Any) -> None:
+            if self.active:
+                callback(msg)
+
+        return gate
 
     @property
     def lifecycle_state(self) -> str:

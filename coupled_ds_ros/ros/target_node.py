@@ -82,10 +82,11 @@ class TargetNode(ManagedNode):
         self._pub_twist = self.create_publisher(TwistStamped, io.TARGET_TWIST_TOPIC, 10)
         self.status = StatusReporter(self, "vicon", values=self._diagnostics, initial="WAITING_FOR_TARGET",
                                      input_ages=lambda: {"vicon": self.monitor.staleness.age_s(self._now_s())})
-        if p["input_type"] == "transform":  # dasc-lab ros2-vicon-bridge: TransformStamped, no relay needed
-            self._sub = self.create_subscription(TransformStamped, io.VICON_TOPIC, self._on_transform, io.sensor_qos())
-        else:
-            self._sub = self.create_subscription(PoseStamped, io.VICON_TOPIC, self._on_pose, io.sensor_qos())
+        # dasc-lab ros2-vicon-bridge publishes TransformStamped (no relay needed), the others PoseStamped
+        transform = p["input_type"] == "transform"
+        self._sub = self.create_subscription(TransformStamped if transform else PoseStamped, io.VICON_TOPIC,
+                                             self.gated(self._on_transform if transform else self._on_pose),
+                                             io.sensor_qos())
         self._timer = self.create_timer(1.0 / p["status_rate_hz"], self._on_timer)
         self._timer.cancel()  # runs from activate
         self.sources = self._make_guard(p)
@@ -142,8 +143,6 @@ class TargetNode(ManagedNode):
         self._on_sample(msg.header, *pose_to_arrays(msg.pose))
 
     def _on_sample(self, header: Header, p_WO: np.ndarray, q_WO: np.ndarray) -> None:
-        if not self.active:  # poses count from activate on
-            return
         stamp = header.stamp
         result = self.monitor.on_pose(self._now_s(), header.frame_id, stamp_to_s(stamp), p_WO, q_WO)
         if stamp.sec == 0 and stamp.nanosec == 0:  # an unstamped source (allowed by allow_unstamped)
