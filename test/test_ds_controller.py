@@ -424,3 +424,72 @@ def test_the_numpy_path_reports_the_relative_pose_and_needs_both_errors_small(de
     x_rel, q_rel = c.last_relative_pose
     np.testing.assert_allclose(x_rel, 0.0, atol=1e-12)
     assert float(quat.angle(q_rel)) == pytest.approx(0.4)
+
+
+# ------------------------------------------------------------------- the window speed: cached, quarter means
+
+
+def test_a_new_sample_at_the_time_of_the_newest_counts_in_the_window_speed(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_hold_s=3.0))  # half a window: 1.5 s
+    c.on_target(1.0, "base_link", P_G, Q_G)
+    c.on_target(3.0, "base_link", P_G, Q_G)
+    assert c.target_window_speed_m_s() == (0.0, 2.0)
+    c.on_target(3.0, "base_link", P_G + np.array([0.3, 0.0, 0.0]), Q_G)  # a second sample at 3 s, 0.3 m on
+    speed, span = c.target_window_speed_m_s()
+    assert speed == pytest.approx(0.3 / 2.0) and span == 2.0  # oldest to newest: 0.3 m in 2 s
+
+
+def test_a_window_that_slid_by_one_sample_gives_the_speed_of_the_samples_it_now_holds(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_hold_s=0.25))
+    for t, x in ((0.0, 0.0), (0.125, 0.0625), (0.25, 0.125)):  # 0.5 m/s
+        c.on_target(t, "base_link", P_G + np.array([x, 0.0, 0.0]), Q_G)
+    assert c.target_window_speed_m_s()[0] == pytest.approx(0.5)
+    c.on_target(0.375, "base_link", P_G + np.array([0.125, 0.0, 0.0]), Q_G)  # stopped; the sample at 0 s left
+    speed, span = c.target_window_speed_m_s()
+    assert span == 0.25
+    assert speed == pytest.approx(0.0625 / 0.25)  # from the sample at 0.125 s to the one at 0.375 s
+
+
+def test_a_target_that_stopped_reads_zero_once_the_window_holds_only_the_rest(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_hold_s=0.25))
+    c.on_target(0.0, "base_link", P_G, Q_G)
+    c.on_target(0.25, "base_link", P_G + np.array([0.125, 0.0, 0.0]), Q_G)
+    assert c.target_window_speed_m_s()[0] == pytest.approx(0.5)  # (numerically the next sample's time)
+    c.on_target(0.5, "base_link", P_G + np.array([0.125, 0.0, 0.0]), Q_G)  # at rest: the sample at 0 s left
+    assert c.target_window_speed_m_s() == (0.0, 0.25)
+
+
+def test_after_the_clock_went_back_samples_at_one_time_give_their_own_speed(default_ds):
+    """The window starts over, and three samples received at the same clock time (a simulated clock that ticks
+    slower than the Vicon) are a window still filling: their displacement over half a window."""
+    c = DsController(default_ds, DsConfig(standoff_hold_s=0.3))
+    for t in (1.0, 1.1, 1.2):
+        c.on_target(t, "base_link", P_G, Q_G)
+    assert c.target_window_speed_m_s() == (0.0, pytest.approx(0.2))
+    dx = np.array([0.006, 0.0, 0.0])
+    for p in (P_G, P_G, P_G + dx):
+        c.on_target(1.1, "base_link", p, Q_G)
+    assert c.target_window_speed_m_s() == (pytest.approx(0.006 / 0.15), 0.0)
+
+
+def test_a_still_target_with_alternating_noise_reads_zero_from_the_quarter_means(default_ds):
+    """8 samples: the quarters are 2 samples each, and ±1 mm alternating cancels in each pair (the end samples
+    alone would read 2 mm over the window)."""
+    c = DsController(default_ds, DsConfig(standoff_hold_s=0.3))
+    noise = np.array([0.001, 0.0, 0.0])
+    for i in range(8):
+        c.on_target(i * 0.04, "base_link", P_G + noise * (-1) ** i, Q_G)
+    assert c.target_window_speed_m_s() == (0.0, pytest.approx(0.28))
+
+
+def test_the_window_speed_scales_with_the_motion_down_to_micrometres(default_ds):
+    """Speed is linear in the positions: a trajectory scaled by 2⁻²⁰ (exact in binary) reads 2⁻²⁰ times the speed."""
+    scale = 2.0 ** -20
+    speeds = []
+    for s in (1.0, scale):
+        c = DsController(default_ds, DsConfig(standoff_hold_s=0.3))
+        for i in range(12):
+            c.on_target(i * 0.025, "base_link", s * (P_G + np.array([0.004, -0.002, 0.001]) * i ** 1.5), Q_G)
+        speeds.append(c.target_window_speed_m_s()[0])
+    assert speeds[0] > 0.0
+    assert speeds[1] == pytest.approx(scale * speeds[0], rel=1e-12, abs=0.0)

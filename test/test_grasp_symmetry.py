@@ -248,3 +248,149 @@ def test_nearest_grasp_places_the_grasp_offset_with_the_chosen_member():
         np.testing.assert_allclose(q_G, expected_q, atol=1e-12)
     p_list, _ = nearest_grasp([0, 0, 0], [1, 0, 0, 0], offset, Z, [1, 0, 0, 0])  # lists of integers too
     np.testing.assert_allclose(np.linalg.norm(p_list), np.linalg.norm(offset.p))
+
+
+# ------------------------------------------------------------------------------------ settings and bounds
+
+
+@pytest.mark.parametrize("bad", [-0.01, math.pi + 0.01, math.nan, math.inf])
+def test_a_hysteresis_outside_zero_to_pi_is_refused_naming_it(bad):
+    with pytest.raises(ValueError, match=rf"symmetry hysteresis must be in \[0, π\] rad, got {bad}"):
+        SymmetricGrasp(T_OG, Z, bad)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_an_approach_offset_that_is_not_finite_is_refused_naming_it(bad):
+    with pytest.raises(ValueError, match=rf"approach offset must be finite \(m\), got {bad}"):
+        SymmetricGrasp(T_OG, Z, HYST, offset_m=bad)
+
+
+def test_a_hysteresis_of_exactly_zero_follows_the_radial_and_one_of_pi_never_turns():
+    p0, p1 = np.array([0.5, 0.0, 0.1]), np.array([0.0, -0.5, 0.1])  # 90° apart about the base
+    follow = SymmetricGrasp(T_OG, Z, 0.0, offset_m=0.0)
+    never = SymmetricGrasp(T_OG, Z, math.pi, offset_m=0.0)
+    for chooser in (follow, never):
+        assert abs(_azimuth(_approach(chooser.choose(p0, _yaw(0.4))[1]))) < 1e-9
+    assert _azimuth(_approach(follow.choose(p1, _yaw(0.4))[1])) == pytest.approx(-math.pi / 2, abs=1e-9)
+    assert abs(_azimuth(_approach(never.choose(p1, _yaw(0.4))[1]))) < 1e-9  # within π of anything
+    assert (follow.rechosen, never.rechosen) == (1, 0)
+
+
+def test_a_sample_that_lags_by_exactly_the_hysteresis_is_not_rechosen():
+    chooser = SymmetricGrasp(T_OG, Z, 0.0, offset_m=0.0)  # a zero hysteresis: a lag of exactly 0 is on it
+    p = np.array([0.5, 0.0, 0.1])
+    for _ in range(3):
+        chooser.choose(p, quat.IDENTITY)
+    assert chooser.rechosen == 0
+
+
+def test_each_sample_that_turns_the_approach_counts_once_and_the_approach_trails_by_the_hysteresis():
+    chooser = SymmetricGrasp(T_OG, Z, HYST, offset_m=0.0)
+    deg = math.radians
+    counts, azimuths = [], []
+    for phi in (0.0, deg(10.0), deg(20.0), deg(16.0)):  # 10°, 10° more (each > 5°), then back within 5°
+        _, q_G = chooser.choose(np.array([0.5 * math.cos(phi), 0.5 * math.sin(phi), 0.1]), _yaw(1.0))
+        counts.append(chooser.rechosen)
+        azimuths.append(_azimuth(_approach(q_G)))
+    assert counts == [0, 1, 2, 2]
+    np.testing.assert_allclose(azimuths, [0.0, deg(5.0), deg(15.0), deg(15.0)], atol=1e-9)
+
+
+# ------------------------------------------------------------------------------------ degenerate samples
+
+
+def test_an_object_exactly_1_mm_from_the_base_axis_has_no_radial_and_keeps_the_calibrated_grasp():
+    chooser = SymmetricGrasp(T_OG, Z, HYST, offset_m=0.0)
+    q_bO = _yaw(1.0)
+    _, q_G = chooser.choose(np.array([1e-3, 0.0, 0.1]), q_bO)
+    assert chooser.chosen_base is None and chooser.theta_rad == 0.0
+    np.testing.assert_allclose(q_G, quat.mul(q_bO, T_OG.q), atol=1e-15)
+    _, q_G = chooser.choose(np.array([2e-3, 0.0, 0.1]), q_bO)  # just outside: the radial along +x
+    assert abs(_azimuth(_approach(q_G))) < 1e-9
+
+
+def test_a_radial_whose_part_across_the_axis_is_exactly_the_limit_counts_as_along_the_axis():
+    # a bottle lying along +x, 1 mrad up (x one ulp short of unit: the part across is then exactly 1e-3)
+    axis = np.array([np.nextafter(math.sqrt(1.0 - 1e-6), 0.0), 0.0, 1e-3])
+    radial = np.array([1.0, 0.0, 0.0])
+    assert float(np.linalg.norm(radial - (radial @ axis) * axis)) == 1e-3  # exactly the limit in floating point
+    chooser = SymmetricGrasp(T_OG, axis, HYST, offset_m=0.0)
+    _, q_G = chooser.choose(np.array([0.5, 0.0, 0.1]), quat.IDENTITY)
+    assert chooser.chosen_base is None  # no direction to choose: the calibrated grasp
+    np.testing.assert_allclose(q_G, T_OG.q, atol=1e-15)
+
+
+def test_a_bottle_lying_along_the_radial_line_keeps_the_approach_chosen_before():
+    chooser = SymmetricGrasp(T_OG, Z, HYST, offset_m=0.0)
+    _, q_up = chooser.choose(np.array([0.5, 0.0, 0.1]), quat.IDENTITY)
+    lying = axis_rotation(np.array([0.0, 1.0, 0.0]), math.pi / 2)  # its axis along +x: the radial line
+    _, q_lying = chooser.choose(np.array([0.5, 0.0, 0.1]), lying)
+    assert np.all(np.isfinite(q_lying))
+    np.testing.assert_allclose(chooser.chosen_base, [1.0, 0.0, 0.0], atol=1e-12)  # the memory survives
+    # upright again 3° further round (within the hysteresis of the kept direction): the approach stays put
+    phi = math.radians(3.0)
+    _, q_back = chooser.choose(np.array([0.5 * math.cos(phi), 0.5 * math.sin(phi), 0.1]), quat.IDENTITY)
+    assert quat.distance(q_back, q_up) < 1e-9 and chooser.rechosen == 0
+
+
+def test_a_tilted_bottle_moved_within_the_hysteresis_keeps_its_grasp_sample_after_sample():
+    tilt = axis_rotation(np.array([0.0, 1.0, 0.0]), math.radians(25.0))
+    chooser = SymmetricGrasp(T_OG, Z, HYST, offset_m=0.0)
+    _, q_first = chooser.choose(np.array([0.5, 0.0, 0.1]), tilt)
+    phi = math.radians(3.0)  # the projections of the two radials on the tilted plane are < 5° apart
+    p = np.array([0.5 * math.cos(phi), 0.5 * math.sin(phi), 0.1])
+    for _ in range(20):
+        _, q_G = chooser.choose(p, tilt)
+        assert quat.distance(q_G, q_first) < 1e-9
+        assert float(np.linalg.norm(chooser.chosen_base)) == pytest.approx(1.0, abs=1e-12)  # u* stays a unit vector
+    assert chooser.rechosen == 0
+
+
+def test_an_approach_exactly_at_the_axial_limit_keeps_the_approach_axis_as_its_reference():
+    """z_G at exactly arccos(AXIAL_COS) = 20° from the object axis is not "within" it: z_G is the reference, so
+    the approach, not the fingers, is turned toward the radial."""
+    s, c = math.sin(math.radians(20.0)), math.cos(math.radians(20.0))
+    axis = np.array([s, 0.0, c])  # z_G of an identity T_OG · axis == c exactly
+    chooser = SymmetricGrasp(RigidTransform(np.zeros(3), quat.IDENTITY.copy()), axis, HYST, offset_m=0.0)
+    _, q_G = chooser.choose(np.array([0.5, 0.0, 0.1]), quat.IDENTITY)
+    approach = _approach(q_G)
+    assert float(approach @ axis) == pytest.approx(c, abs=1e-12)  # still 20° from the axis
+    radial = np.array([1.0, 0.0, 0.0])
+    assert _angle_between(approach - (approach @ axis) * axis, radial - (radial @ axis) * axis) < 1e-9
+
+
+# ------------------------------------------------------------------------------------ the approach line
+
+
+def test_an_approach_offset_of_1_m_is_followed_outside_it_and_gives_the_tangent_inside_it():
+    chooser = SymmetricGrasp(T_OG, Z, HYST, offset_m=1.0)
+    far = np.array([1.2, 0.9, 0.1])  # 1.5 m from the base axis
+    approach = _approach(chooser.choose(far, _yaw(0.3))[1])
+    assert _line_offset_m(far, approach) == pytest.approx(1.0, abs=1e-9)
+    inside = SymmetricGrasp(T_OG, Z, HYST, offset_m=1.0)
+    approach = _approach(inside.choose(np.array([0.5, 0.0, 0.1]), _yaw(0.3))[1])
+    assert _azimuth(approach) == pytest.approx(math.pi / 2, abs=1e-9)  # a positive offset: the left tangent
+
+
+def test_a_positive_offset_larger_than_the_distance_gives_the_left_tangent():
+    chooser = SymmetricGrasp(T_OG, Z, HYST, offset_m=0.07)
+    approach = _approach(chooser.choose(np.array([0.05, 0.0, 0.1]), _yaw(0.0))[1])
+    assert _azimuth(approach) == pytest.approx(math.pi / 2, abs=1e-9)
+
+
+def test_the_grasp_point_keeps_its_place_on_the_object_whatever_rotation_is_chosen():
+    """T_OG's offset turns with the object's chosen member about the axis: its component along the axis and its
+    distance from the object stay the calibrated ones (an offset along the axis stays on the axis)."""
+    rng = np.random.default_rng(5)
+    p_OG = np.array([0.03, -0.02, 0.12])
+    offset = RigidTransform(p_OG, np.array(DEFAULT_GRASP_QUAT_WXYZ))
+    up_axis = RigidTransform(np.array([0.0, 0.0, 0.05]), np.array(DEFAULT_GRASP_QUAT_WXYZ))
+    for _ in range(20):
+        q_bO = quat.random_uniform(1, rng)[0]
+        p_bO = np.array([*rng.uniform(-0.7, 0.7, 2), rng.uniform(0.0, 0.4)])
+        a_b = quat.rotate(q_bO, Z)
+        d = SymmetricGrasp(offset, Z, HYST).choose(p_bO, q_bO)[0] - p_bO
+        assert float(d @ a_b) == pytest.approx(p_OG[2], abs=1e-12)
+        assert float(np.linalg.norm(d)) == pytest.approx(float(np.linalg.norm(p_OG)), abs=1e-12)
+        p_G, _ = SymmetricGrasp(up_axis, Z, HYST).choose(p_bO, q_bO)
+        np.testing.assert_allclose(p_G, p_bO + 0.05 * a_b, atol=1e-12)

@@ -264,3 +264,60 @@ def test_after_a_fault_nothing_is_left_to_extrapolate_from():
     mon.source_fault = "2 publishers on /vicon: /a, /b"
     mon.step(t + DT)
     assert mon.stale_after_s() == TIMEOUT_S and mon.extrapolating is False
+
+
+#: times exact in binary (1/128 s Vicon periods from T0), so "exactly at a bound" is exactly at it
+DT_EXACT = 1.0 / 128.0
+
+
+def _feed_exact(mon: TargetMonitor, v_m_s: np.ndarray, n: int = 64) -> float:
+    """``n`` samples of a bottle moving at ``v_m_s``, one every DT_EXACT from T0; the time of the last."""
+    t = T0
+    for i in range(n):
+        t = T0 + i * DT_EXACT
+        assert mon.on_pose(t, "map", t, P0 + v_m_s * (i * DT_EXACT), Q_I).accepted
+        mon.step(t)
+    return t
+
+
+def test_a_prediction_starts_only_past_exactly_after_s_and_is_still_made_at_exactly_the_horizon():
+    mon = _monitor(Extrapolation(horizon_s=0.25, after_s=0.0625))
+    t = _feed_exact(mon, np.array([0.2, 0.0, 0.0]))
+    assert mon.predict(t + 0.0625) is None  # a gap of exactly after_s is still jitter
+    assert mon.predict(t + 0.0625 + DT_EXACT) is not None
+    at_horizon = mon.predict(t + 0.25)
+    assert at_horizon is not None and at_horizon.age_s == 0.25
+    assert mon.predict(t + 0.25 + DT_EXACT) is None
+
+
+def test_the_target_goes_stale_only_past_exactly_the_timeout():
+    plain = TargetMonitor(NOT_SYMMETRIC, 0.25, None)
+    t = _feed_exact(plain, np.array([0.2, 0.0, 0.0]))
+    assert plain.step(t + 0.25) == (State.TRACKING, False, None)
+    assert plain.step(t + 0.25 + DT_EXACT) == (State.STALE_INPUT, True, None)
+    bridged = TargetMonitor(NOT_SYMMETRIC, 0.25, Extrapolation(horizon_s=0.25, after_s=0.0625))
+    t = _feed_exact(bridged, np.array([0.2, 0.0, 0.0]))
+    assert bridged.stale_after_s() == 0.5  # timeout + horizon
+    assert bridged.step(t + 0.5).state is State.TRACKING
+    assert bridged.step(t + 0.5 + DT_EXACT).went_stale
+
+
+def test_a_twist_that_is_not_finite_is_never_plausible_even_without_upper_bounds():
+    unbounded = Extrapolation(horizon_s=0.3, max_speed_m_s=math.inf, max_angular_speed_rad_s=math.inf)
+    assert unbounded.problem() is None
+    z = np.zeros(3)
+    assert unbounded.plausible(np.array([0.2, 0.0, 0.0]), np.array([0.0, 0.0, 100.0]))  # any finite speed
+    assert not unbounded.plausible(np.array([math.inf, 0.0, 0.0]), z)
+    assert not unbounded.plausible(np.array([0.2, 0.0, 0.0]), np.array([0.0, 0.0, -math.inf]))
+
+
+def test_a_good_pose_sets_the_extrapolating_flag_to_false_at_once():
+    """The nodes report the flag in their diagnostics as a bool ("false"): it is False between the pose and
+    the next status step, not only after that step."""
+    mon = _monitor()
+    v = np.array([0.15, 0.0, 0.0])
+    t_last = _feed(mon, v)
+    assert mon.step(t_last + 0.1).prediction is not None and mon.extrapolating is True
+    t_back = t_last + 0.15
+    assert mon.on_pose(t_back, "map", t_back, mon_last_pose(v, t_back), Q_I).accepted
+    assert mon.extrapolating is False
