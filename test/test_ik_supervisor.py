@@ -4,6 +4,7 @@ The arm is a perfect velocity (or position) controller integrated here (``Arm``)
 it. Times are exact multiples of the 2 ms cycle, so "the first cycle past the timeout" is one cycle.
 """
 
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -1081,3 +1082,97 @@ def test_the_lowest_housing_is_reported_with_its_link(kin):
     h = lc.heights_m(Q_FOLDED)
     height, link = lc.lowest(Q_FOLDED)
     assert height == pytest.approx(h.min()) and link == lc.link_names[int(np.argmin(h))] == "upper_arm_link"
+
+
+# ------------------------------------------------------------------ phase bounds and what the phases report
+
+
+def test_without_gripper_feedback_the_lift_starts_at_exactly_the_settle_time(kin):
+    arm = Arm(kin, gripper=Gripper(detections=[None]), resume_after_s=0.0, post_grasp_lift_m=0.05,
+              gripper_settle_s=0.5)  # exact in binary: the cycle 250 periods on is at exactly t_close + 0.5
+    converge_target(arm)
+    t_close = arm.run_until(lambda h: h[2] is State.GRASPING)[0]
+    at = arm.run_until(lambda h: h[0] >= t_close + 0.5 - DT / 2)
+    assert at[0] == t_close + 0.5
+    assert arm.history[-2][3] == "waiting for the fingers to close (no feedback from the gripper)"
+    assert at[2] is State.GRASPED and at[3] == "closed; lifting" and arm.sup.phase is Phase.LIFTING
+
+
+def test_a_zero_back_off_approaches_again_at_once_without_moving_back(kin):
+    arm = Arm(kin, gripper=Gripper(detections=[False]), resume_after_s=0.0, missed_grasp_backoff_m=0.0)
+    converge_target(arm)
+    arm.run_until(lambda h: h[2] is State.GRASPING)
+    assert arm.sup.phase is Phase.BACKING_OFF  # the open was answered at once
+    _, command, state, reason = arm.cycle()
+    assert (state, reason) == (State.TRACKING, "backed off 0 mm: approaching again") and arm.sup.phase is None
+    assert not np.any(command)
+
+
+def _jump_in_phase(kin, arm, phase):
+    """Into ``phase``; after its first cycle (its start position) the arm is found turned 3 rad about the base
+    half a second later (within what the joint-state check allows). Returns (that cycle, the TCP's travel, m)."""
+    converge_target(arm)
+    arm.run_until(lambda h: arm.sup.phase is phase)
+    q_start = arm.q.copy()
+    arm.cycle()
+    arm.t = round(arm.t + 0.5, 9)
+    arm.q = q_start + np.array([3.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    travel = float(np.linalg.norm(kin.fk(arm.q)[0] - kin.fk(q_start)[0]))
+    return arm.cycle(), travel
+
+
+def test_the_lift_and_the_back_off_report_the_distance_travelled_in_mm(kin):
+    lift = Arm(kin, resume_after_s=0.0, post_grasp_lift_m=0.02)
+    entry, travel = _jump_in_phase(kin, lift, Phase.LIFTING)
+    assert travel > 1.0  # a metre or more: a reading off by 0.1 % shows in the millimetres
+    assert entry[2] is State.GRASPED and entry[3] == f"grasped and lifted {travel * 1000:.0f} mm"
+    back = Arm(kin, gripper=Gripper(detections=[False]), resume_after_s=0.0, missed_grasp_backoff_m=0.03)
+    entry, travel = _jump_in_phase(kin, back, Phase.BACKING_OFF)
+    assert entry[2] is State.TRACKING and entry[3] == f"backed off {travel * 1000:.0f} mm: approaching again"
+
+
+def test_the_back_off_keeps_the_direction_it_started_in_when_the_tcp_turns(kin):
+    arm = Arm(kin, gripper=Gripper(detections=[False]), resume_after_s=0.0, missed_grasp_backoff_m=0.5,
+              dls=fast_dls())
+    converge_target(arm)
+    arm.run_until(lambda h: arm.sup.phase is Phase.BACKING_OFF)
+    start = quat.rotate(arm.tcp()[1], np.array([0.0, 0.0, 1.0]))  # the approach axis when the back-off starts
+    arm.cycle()
+    arm.t = round(arm.t + 0.1, 9)
+    arm.q = arm.q + np.array([0.0, 0.0, 0.0, 0.0, 0.3, 0.0])  # wrist 2 turned (pushed): the TCP axis tilts 0.3 rad
+    now = quat.rotate(arm.tcp()[1], np.array([0.0, 0.0, 1.0]))
+    assert float(start @ now) < math.cos(0.25)
+    for _ in range(10):
+        q = arm.q.copy()
+        _, command, state, _ = arm.cycle()
+    assert state is State.TRACKING and arm.sup.phase is Phase.BACKING_OFF
+    v = kin.fk_and_jacobian(q)[2][:3] @ command  # the TCP velocity the command gives
+    assert _angle(v, -start) < 0.02  # back along the approach it started from, not the turned one
+
+
+def _angle(a, b):
+    return math.acos(max(-1.0, min(1.0, float(a @ b) / float(np.linalg.norm(a) * np.linalg.norm(b)))))
+
+
+def test_a_new_arm_model_while_holding_a_grasp_publishes_nothing_until_its_joint_states_come(kin):
+    arm = Arm(kin, resume_after_s=0.0, command_interface="position")
+    converge_target(arm)
+    arm.run_until(lambda h: h[2] is State.GRASPED)
+    arm.cycle(5)
+    arm.sup.set_kinematics(kin)
+    out = arm.sup.step(arm.t)  # held (GRASPED), but nothing known of the joints under the new model
+    assert out.state is State.GRASPED and np.all(np.isnan(out.command))
+    arm.cycle(3)
+    assert arm.history[-1][2] is State.GRASPED
+    np.testing.assert_allclose(arm.history[-1][1], arm.q, atol=1e-12)  # holds where the arm is
+
+
+def test_the_lowest_housing_is_found_among_all_points_reaching_down_it_is_wrist_3(kin):
+    from coupled_ds_ros.control.link_clearance import LinkClearance
+
+    lc = LinkClearance(kin)
+    reach_down = np.array([0.0, -1.2, 1.64, -1.67, -1.57, 0.0])  # the tool down, the TCP 12 cm above the table
+    h = lc.heights_m(reach_down)
+    height, link = lc.lowest(reach_down)
+    assert link == "wrist_3_link" and height == h.min()
+    assert all(height < hi for hi, name in zip(h, lc.link_names, strict=True) if name != "wrist_3_link")
