@@ -16,7 +16,8 @@ from coupled_ds_ros.control.grasp_loop import GraspLoop, merge_status, target_up
 from coupled_ds_ros.control.gripper import NullGripper
 from coupled_ds_ros.control.ik_supervisor import IkOutput
 from coupled_ds_ros.control.state import State
-from coupled_ds_ros.control.target_monitor import Prediction, TargetStep
+from coupled_ds_ros.control.target_monitor import Extrapolation, Prediction, TargetMonitor, TargetStep
+from coupled_ds_ros.control.target_tracker import TrackerConfig
 from coupled_ds_ros.core.frames import RigidTransform
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES
 from coupled_ds_ros.ros import ds_node as dsn
@@ -358,3 +359,40 @@ def test_a_bridged_dropout_hands_the_predicted_twist_to_the_ik_on_the_loops_cloc
 def test_a_new_loop_waits_for_a_target(default_ds):
     loop = GraspLoop(*_parts(default_ds))
     assert (loop.state, loop.reason, loop.ever_moved) == (State.WAITING_FOR_TARGET, "no target received yet", False)
+
+
+def _loop_with(default_ds: Any, target: TargetMonitor) -> GraspLoop:
+    _, ds, ik = _parts(default_ds)
+    return GraspLoop(target, ds, ik)
+
+
+def test_a_grasp_pose_at_the_base_origin_reaches_the_ds_as_the_target(default_ds):
+    """The Vicon bridges' occlusion marker (a position exactly at the origin) is a convention of the Vicon frame
+    W: the grasp pose the monitor composed from an accepted sample is handed on as it is, wherever it lies."""
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    config = TrackerConfig(T_bW=RigidTransform(np.array([-0.5, 0.0, 0.0]), identity), symmetry_axis_obj=())
+    loop = _loop_with(default_ds, TargetMonitor(config, 0.2))
+    result = loop.on_vicon(T0, "map", T0, np.array([0.5, 0.0, 0.0]), identity)
+    assert result.accepted and not result.p_grasp_base.any()  # 0.5 − 0.5: the base origin exactly
+    assert loop.ds.rejected["target"] == 0
+    np.testing.assert_array_equal(loop.ds.target[0], np.zeros(3))
+    assert loop.ds.input_ages_s(T0)["target"] == 0.0
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+def test_a_target_whose_squares_overflow_reaches_neither_the_ds_target_nor_its_twist(default_ds):
+    """With the outlier gate and the extrapolation bounds off, a sample 1e160 m away is accepted by the monitor
+    (every component finite); the DS's one finiteness check of checked inputs, on the dot products, refuses its
+    pose and twist as it arrives and again when the monitor predicts from it."""
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    config = TrackerConfig(max_linear_speed_m_s=np.inf, max_angular_speed_rad_s=np.inf, symmetry_axis_obj=())
+    unbounded = Extrapolation(horizon_s=0.3, max_speed_m_s=np.inf, max_angular_speed_rad_s=np.inf)
+    loop = _loop_with(default_ds, TargetMonitor(config, 0.2, unbounded))
+    for i, x in enumerate((0.5, 0.5, 1e160)):
+        now = T0 + 0.01 * i
+        assert loop.on_vicon(now, "map", now, np.array([x, 0.0, 0.0]), identity).accepted
+    assert (loop.ds.rejected["target"], loop.ds.rejected["target_twist"]) == (1, 1)
+    np.testing.assert_array_equal(loop.ds.target[0], [0.5, 0.0, 0.0])  # the last target it could use
+    out = loop.tick(now + 0.1)  # beyond after_s: the monitor predicts from the far sample
+    assert out.target.prediction is not None
+    assert (loop.ds.rejected["target"], loop.ds.rejected["target_twist"]) == (2, 2)
