@@ -454,7 +454,7 @@ def test_a_target_that_stopped_reads_zero_once_the_window_holds_only_the_rest(de
     c = DsController(default_ds, DsConfig(standoff_hold_s=0.25))
     c.on_target(0.0, "base_link", P_G, Q_G)
     c.on_target(0.25, "base_link", P_G + np.array([0.125, 0.0, 0.0]), Q_G)
-    assert c.target_window_speed_m_s()[0] == pytest.approx(0.5)  # (numerically the next sample's time)
+    assert c.target_window_speed_m_s()[0] == pytest.approx(0.5)  # 0.5 m/s: as it happens, the next sample's time
     c.on_target(0.5, "base_link", P_G + np.array([0.125, 0.0, 0.0]), Q_G)  # at rest: the sample at 0 s left
     assert c.target_window_speed_m_s() == (0.0, 0.25)
 
