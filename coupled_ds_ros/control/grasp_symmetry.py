@@ -34,7 +34,7 @@ the arm orbit a bottle spun in the hand, and approach from whatever azimuth the 
   ``R_bGᵀ a_b = R_OGᵀ a_O``, is the calibrated one whatever θ (the invariant the tests check).
 
 Degenerate cases keep the previous ``u*`` (or, with none yet, θ = 0: the calibrated grasp): the object on
-the base axis (``‖(x, y)‖ < 1 mm``), or the radial parallel to the object axis (a bottle lying along the
+the base axis (``‖(x, y)‖ ≤ 1 mm``), or the radial parallel to the object axis (a bottle lying along the
 radial line), or a reference direction along the axis (then it has no perpendicular part to turn).
 
 Quaternions scalar-first ``[w, x, y, z]``; positions in m, angles in rad.
@@ -58,8 +58,8 @@ DEFAULT_HYSTERESIS_RAD = math.radians(5.0)
 #: line and the arm's plane (0.1333 m right of the axis in the shoulder branch of the simulators' home); see the
 #: module docstring.
 UR5E_APPROACH_OFFSET_M = -0.07
-_MIN_RADIUS_M = 1e-3  # the object closer than this to the base z-axis: no radial direction
-_MIN_PERP = 1e-3  # a direction with a smaller component perpendicular to the axis has none
+_MIN_RADIUS_M = 1e-3  # the object this close to the base z-axis or closer: no radial direction
+_MIN_PERP = 1e-3  # a direction whose component across the axis is at most this has none
 
 
 def symmetry_axis(axis_O: ArrayLike) -> np.ndarray | None:
