@@ -27,7 +27,8 @@ from std_msgs.msg import Float64MultiArray, String
 from coupled_ds_ros.ros.interfaces import command_qos
 
 PACKAGE = "coupled_ds_ros"
-EXECUTABLES = ("target_node", "ds_node", "ik_node", "fake_vicon", "ur5e_sim", "grasp_sim", "coupled-ds")
+EXECUTABLES = ("target_node", "ds_node", "ik_node", "lifecycle_manager", "fake_vicon", "ur5e_sim", "grasp_sim",
+               "coupled-ds")
 LAUNCHED = ("target_node", "ds_node", "ik_node", "fake_vicon", "ur5e_sim")
 CHECKOUT = Path(__file__).resolve().parent.parent
 ROS2 = Path(sys.executable).parent / "ros2"

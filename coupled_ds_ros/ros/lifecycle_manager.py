@@ -121,6 +121,11 @@ class LifecycleBringUp:
 
 
 def main(args: list[str] | None = None, make_executor: Callable[[], Executor] = SingleThreadedExecutor) -> int:
+    argv = list(args) if args is not None else list(sys.argv)
+    if any(a in ("-h", "--help") for a in argv[1:argv.index("--ros-args") if "--ros-args" in argv else None]):
+        print("usage: lifecycle_manager [-h] [--ros-args -p node_names:=[...] -p transition_timeout_s:=S]\n")
+        print(__doc__.strip())
+        return 0
     rclpy.init(args=args)
     node = Node("lifecycle_manager")
     code = 0
