@@ -472,6 +472,18 @@ def test_after_the_clock_went_back_samples_at_one_time_give_their_own_speed(defa
     assert c.target_window_speed_m_s() == (pytest.approx(0.006 / 0.15), 0.0)
 
 
+def test_after_the_clock_went_back_the_window_speed_is_not_the_one_read_before(default_ds):
+    """Samples at 1.0 and 1.1 s, read; the clock goes back and two samples at 0.5 and 1.1 s at one position give
+    the same count and the same newest stamp as before: the speed is still that of the new samples (zero)."""
+    c = DsController(default_ds, DsConfig(standoff_hold_s=0.3))
+    c.on_target(1.0, "base_link", P_G, Q_G)
+    c.on_target(1.1, "base_link", P_G + np.array([0.01, 0.0, 0.0]), Q_G)
+    assert c.target_window_speed_m_s()[0] > 0.0
+    c.on_target(0.5, "base_link", P_G, Q_G)  # the clock went back: the window starts over
+    c.on_target(1.1, "base_link", P_G, Q_G)
+    assert c.target_window_speed_m_s()[0] == 0.0
+
+
 def test_a_still_target_with_alternating_noise_reads_zero_from_the_quarter_means(default_ds):
     """8 samples: the quarters are 2 samples each, and ±1 mm alternating cancels in each pair (the end samples
     alone would read 2 mm over the window)."""

@@ -110,7 +110,8 @@ class DsController:
         self.source_fault = ""  # set by the node's graph check: an input with more than one source
         self.standoff_now_m = 0.0  # the current stand-off along −z_G (m)
         self._recent: deque[tuple[float, np.ndarray]] = deque()  # (receipt s, p_G m) over one window
-        self._speed_cache: tuple[int, float, float] = (0, 0.0, 0.0)  # (samples, newest stamp s, speed m/s)
+        self._recent_added = 0  # samples ever added to _recent: what the speed cache is keyed on
+        self._speed_cache: tuple[int, float] = (0, 0.0)  # (_recent_added, speed m/s)
         self._moving_s: float | None = None  # when the target was last seen moving
         self._last_step_s: float | None = None
         self.rejected: dict[str, int] = {"target": 0, "target_twist": 0, "ee_pose": 0}
@@ -150,6 +151,7 @@ class DsController:
         if recent and now_s < recent[-1][0]:  # clock went back: start the window over
             recent.clear()
         recent.append((now_s, pose[0]))
+        self._recent_added += 1
         while len(recent) > 1 and recent[1][0] <= now_s - window:  # keep one sample at or before the window
             recent.popleft()
         return None
@@ -304,8 +306,8 @@ class DsController:
         if n < 2:
             return 0.0, 0.0
         span = recent[-1][0] - recent[0][0]
-        if self._speed_cache[0] == n and self._speed_cache[1] == recent[-1][0]:
-            return self._speed_cache[2], span
+        if self._speed_cache[0] == self._recent_added:  # (the count and the newest stamp can repeat after a reset)
+            return self._speed_cache[1], span
         k = max(1, n // 4)
         t_old = p_old = t_new = p_new = 0.0
         for i in range(k):
@@ -315,7 +317,7 @@ class DsController:
             p_new = p_new + recent[n - 1 - i][1]
         dt = max((t_new - t_old) / k, 0.5 * self._standoff_window_s)  # a window still filling: not a rate
         speed = float(np.linalg.norm(p_new - p_old)) / k / dt
-        self._speed_cache = (n, recent[-1][0], speed)
+        self._speed_cache = (self._recent_added, speed)
         return speed, span
 
     def _standoff(self, now_s: float) -> float:
