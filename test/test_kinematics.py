@@ -327,7 +327,7 @@ def test_invalid_controller_settings_are_refused():
 
 
 def test_ik_step_cost_is_well_under_a_500hz_cycle():
-    """Median per-tick time of the DLS step alone and with the Pinocchio Jacobian (printed with -s)."""
+    """Median per-tick time of the DLS step alone and with the model's Jacobian (printed with -s)."""
     ctl = controller()
     kin = ctl.kinematics
     J = kin.jacobian(Q0)

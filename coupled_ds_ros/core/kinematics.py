@@ -12,6 +12,10 @@ No ROS here. Conventions (docs/design.md §1):
 
 The TCP is the tip frame (``tool0``) composed with a fixed offset (the gripper). The default offset is
 the Robotiq 2F-85 grasp point, 0.15 m along tool0's z axis (its flange normal).
+
+Two backends evaluate the same model (:attr:`ArmKinematics.backend`): ``"analytic"``, one compiled call
+(:mod:`coupled_ds_ros.core.ur5e_fk_kernel`) for a serial chain of revolute joints such as the UR5e, and
+``"pinocchio"``, the reference, for every other model (and wherever numba is missing).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from coupled_ds_ros.core import dls_kernel
+from coupled_ds_ros.core import dls_kernel, quaternion, ur5e_fk_kernel
 from coupled_ds_ros.paths import urdf_file
 
 UR_JOINT_NAMES: tuple[str, ...] = (
@@ -50,6 +54,14 @@ ROBOTIQ_2F85_TCP_OFFSET_M: tuple[float, float, float] = (0.0, 0.0, 0.15)
 IDENTITY_WXYZ: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
 
 _TCP_FRAME = "coupled_ds_tcp"
+#: Pinocchio's revolute joints about a fixed axis, and that axis in the joint's frame (None: the joint model's).
+_REVOLUTE_AXES: dict[str, tuple[float, float, float] | None] = {
+    "JointModelRX": (1.0, 0.0, 0.0),
+    "JointModelRY": (0.0, 1.0, 0.0),
+    "JointModelRZ": (0.0, 0.0, 1.0),
+    "JointModelRevoluteUnaligned": None,
+}
+BACKENDS: tuple[str, ...] = ("auto", "analytic", "pinocchio")
 
 
 # ------------------------------------------------------------------------------------ model
@@ -62,6 +74,9 @@ class ArmKinematics:
     so a full ``robot_description`` of arm + gripper works. Every kept joint must be 1-DoF
     (revolute or prismatic; a URDF ``continuous`` joint has two configuration variables: refused).
 
+    :attr:`backend` says what evaluates the model: ``"analytic"`` (:func:`revolute_chain` covers it) leaves
+    :attr:`data`, Pinocchio's workspace, untouched; ``"pinocchio"`` updates it on every call.
+
     Args:
         urdf_xml: the URDF document (text).
         tip_frame: the frame the TCP offset is expressed in (``tool0``).
@@ -70,9 +85,13 @@ class ArmKinematics:
         joint_names: the arm joints to keep; their model order is :attr:`joint_names`.
         base_frame: the frame poses and twists are expressed in; must be fixed to the model root.
         source: where the URDF came from, for error messages.
+        backend: ``"auto"`` (the compiled kernel when the model is a chain it covers and numba is installed,
+            else Pinocchio), ``"analytic"`` (the kernel; refused for a model it does not cover) or
+            ``"pinocchio"``. The choice is :attr:`backend`, why: :attr:`backend_reason`.
 
     Raises:
-        ValueError: malformed URDF, unknown frame or joint, unsupported joint, non-finite offset.
+        ValueError: malformed URDF, unknown frame or joint, unsupported joint, non-finite offset, unknown
+            backend, ``"analytic"`` for a model the kernel does not cover.
     """
 
     def __init__(
@@ -85,8 +104,11 @@ class ArmKinematics:
         joint_names: Sequence[str] = UR_JOINT_NAMES,
         base_frame: str = "base_link",
         source: str = "<urdf text>",
+        backend: str = "auto",
     ) -> None:
         self.source = source
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if not isinstance(urdf_xml, str) or not urdf_xml.strip():
             raise ValueError(f"{source}: empty robot description")
         try:
@@ -154,6 +176,28 @@ class ArmKinematics:
         self._p_bw = -self._R_bw @ world_base.translation
         self._base_is_world = bool(np.allclose(self._R_bw, np.eye(3)) and np.allclose(self._p_bw, 0.0))
 
+        if backend == "pinocchio":
+            chain, why = None, "backend 'pinocchio' requested"
+        else:
+            chain, why = revolute_chain(model, self.tcp_frame_id, self._R_bw, self._p_bw)
+            if chain is None and backend == "analytic":
+                raise ValueError(f"{source}: the analytic kinematics do not cover this model: {why}")
+            if chain is not None:
+                why = f"a serial chain of {model.nv} revolute joints"
+            if chain is not None and backend == "auto" and not ur5e_fk_kernel.HAVE_KERNEL:
+                chain, why = None, "numba is not installed (the kernel would run as plain Python, slower)"
+        self._chain = chain
+        # The kernel's outputs a call does not return (fk: J; jacobian: p, quat), reused.
+        self._J_shape = (6, model.nv)
+        self._p_scratch, self._quat_scratch, self._J_scratch = np.empty(3), np.empty(4), np.empty(self._J_shape)
+        #: ``"analytic"`` (the compiled kernel) or ``"pinocchio"``: what :meth:`fk`, :meth:`jacobian` and
+        #: :meth:`fk_and_jacobian` run.
+        self.backend: str = "pinocchio" if chain is None else "analytic"
+        #: Why this backend, for the start-up log.
+        self.backend_reason: str = why
+        if chain is not None and ur5e_fk_kernel.HAVE_KERNEL:
+            ur5e_fk_kernel.warm()  # compiled or loaded from numba's cache now, not in the first control cycle
+
     # ------------------------------------------------------------------ constructors
 
     @classmethod
@@ -185,6 +229,10 @@ class ArmKinematics:
 
     def fk(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """TCP pose in the base frame: ``(p (3,) m, quaternion (4,) [w, x, y, z] with w ≥ 0)``."""
+        if self._chain is not None:
+            p, quat = np.empty(3), np.empty(4)
+            ur5e_fk_kernel.fk_jacobian(self._kernel_q(q_rad), self._chain, p, quat, self._J_scratch)
+            return p, quat
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q_rad, dtype=float))
         return self._tcp_pose()
 
@@ -194,6 +242,10 @@ class ArmKinematics:
         ``v`` is the velocity of the TCP point (m/s), ``ω`` the angular velocity (rad/s), both
         expressed in the base frame (``LOCAL_WORLD_ALIGNED``).
         """
+        if self._chain is not None:
+            J = np.empty(self._J_shape)
+            ur5e_fk_kernel.fk_jacobian(self._kernel_q(q_rad), self._chain, self._p_scratch, self._quat_scratch, J)
+            return J
         J = pin.computeFrameJacobian(
             self.model, self.data, np.asarray(q_rad, dtype=float), self.tcp_frame_id, pin.LOCAL_WORLD_ALIGNED
         )
@@ -203,7 +255,15 @@ class ArmKinematics:
         return np.vstack((R @ J[:3], R @ J[3:]))
 
     def fk_and_jacobian(self, q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(p, quat_wxyz, J)`` from one kinematics pass (see :meth:`fk` and :meth:`jacobian`)."""
+        """``(p, quat_wxyz, J)`` from one kinematics pass (see :meth:`fk` and :meth:`jacobian`).
+
+        The IK's call every tick: on the analytic backend one compiled call, ~3× cheaper than Pinocchio's
+        Jacobian followed by the frame placement's rotation → quaternion in Python (benchmarks/fk_cost.py).
+        """
+        if self._chain is not None:
+            p, quat, J = np.empty(3), np.empty(4), np.empty(self._J_shape)
+            ur5e_fk_kernel.fk_jacobian(self._kernel_q(q_rad), self._chain, p, quat, J)
+            return p, quat, J
         J = self.jacobian(q_rad)  # also updates data.oMf[tcp]
         p, quat = self._tcp_pose()
         return p, quat, J
@@ -211,6 +271,16 @@ class ArmKinematics:
     def clamp_to_limits(self, q_rad: np.ndarray) -> np.ndarray:
         """``q`` clipped into the position limits (rad)."""
         return np.clip(q_rad, self.lower_rad, self.upper_rad)
+
+    def _kernel_q(self, q_rad: np.ndarray) -> np.ndarray:
+        """``q`` as float64, C-contiguous and writeable: the one array type the kernel is compiled for.
+
+        numba compiles a new specialisation (seconds) for any other layout, a readonly or strided view:
+        copied instead. The size is the kernel's check (a ``ValueError``, as Pinocchio's).
+        """
+        q = np.asarray(q_rad, dtype=np.float64)
+        flags = q.flags
+        return q if flags.c_contiguous and flags.writeable else q.copy()
 
     def _tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         M = self.data.oMf[self.tcp_frame_id]
@@ -220,6 +290,50 @@ class ArmKinematics:
         x, y, z, w = pin.Quaternion(R).coeffs()
         quat = np.array([w, x, y, z])
         return np.array(p, dtype=float), (-quat if w < 0.0 else quat)
+
+
+def revolute_chain(
+    model: pin.Model, tcp_frame_id: int, R_bw: np.ndarray, p_bw: np.ndarray
+) -> tuple[np.ndarray | None, str]:
+    """The table :func:`~coupled_ds_ros.core.ur5e_fk_kernel.fk_jacobian` evaluates, or ``(None, why not)``.
+
+    Covered: joints 1..n each a revolute joint about a fixed axis (Pinocchio's RX, RY, RZ, RevoluteUnaligned),
+    joint ``i``'s parent joint ``i − 1`` (a serial chain, configuration in joint order), the TCP frame on
+    the last joint. The placements are the model's own (``jointPlacements``, the TCP frame's placement),
+    so the kernel is exact for this model; base ← world (``R_bw``, ``p_bw``) is folded into the first row.
+
+    Returns:
+        ``(chain (n + 1, CHAIN_COLUMNS), "")`` or ``(None, the first thing the kernel does not cover)``.
+    """
+    n = model.njoints - 1
+    if n < 1:
+        return None, "no joints"
+    rows = np.zeros((n + 1, ur5e_fk_kernel.CHAIN_COLUMNS))
+    for j in range(1, n + 1):
+        joint = model.joints[j]
+        kind = joint.shortname()
+        if kind not in _REVOLUTE_AXES:
+            return None, f"joint {model.names[j]!r} is {kind}, not a revolute joint about a fixed axis"
+        if model.parents[j] != j - 1 or joint.idx_q != j - 1 or joint.idx_v != j - 1:
+            return None, f"joint {model.names[j]!r} does not follow joint {j - 1} in a serial chain"
+        axis = _REVOLUTE_AXES[kind]
+        axis = np.array(joint.extract().axis if axis is None else axis, dtype=float)
+        if abs(float(np.linalg.norm(axis)) - 1.0) > 1e-12:
+            return None, f"joint {model.names[j]!r} has a non-unit axis {axis.tolist()}"
+        rows[j - 1, 7:10] = axis
+        M = model.jointPlacements[j]
+        _set_placement(rows[j - 1], pin.SE3(R_bw, p_bw) * M if j == 1 else M)
+    tcp = model.frames[tcp_frame_id]
+    if tcp.parentJoint != n:
+        return None, f"the TCP frame is on joint {tcp.parentJoint}, not on the last joint {n}"
+    _set_placement(rows[n], tcp.placement)
+    return rows, ""
+
+
+def _set_placement(row: np.ndarray, M: pin.SE3) -> None:
+    """A chain row's placement columns: ``M``'s rotation as [w, x, y, z], its translation (m)."""
+    row[:4] = quaternion.from_matrix(M.rotation)
+    row[4:7] = M.translation
 
 
 def kinematic_difference(

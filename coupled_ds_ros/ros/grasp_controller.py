@@ -164,8 +164,9 @@ class GraspController(ManagedNode):
         self._timer = control_timer(self, self.stats.period_s, self._tick)
         self._timer.cancel()  # runs from activate
         self.get_logger().info(
-            f"DS {source}; model {kin.source}; {v['rate_hz']:g} Hz {iv['command_interface']} commands on "
-            f"{self.resolve_topic_name(cmd_topic)}; Vicon {self.resolve_topic_name(io.VICON_TOPIC)}"
+            f"DS {source}; model {kin.source} ({kin.backend} kinematics); {v['rate_hz']:g} Hz "
+            f"{iv['command_interface']} commands on {self.resolve_topic_name(cmd_topic)}; "
+            f"Vicon {self.resolve_topic_name(io.VICON_TOPIC)}"
         )
 
     # ------------------------------------------------------------------------------ inputs

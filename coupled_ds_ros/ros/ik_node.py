@@ -103,7 +103,8 @@ class IkNode(ManagedNode):
         if p["gripper_backend"] == "socket" and p["gripper_activate_at_startup"]:
             self.supervisor.gripper.request_activate()  # the fingers move through their stroke: not at the bottle
         self.get_logger().info(
-            f"model {self._configured_kin.source}: TCP = {p['tip_frame']} + {p['tcp_offset_xyz']} m; "
+            f"model {self._configured_kin.source}: TCP = {p['tip_frame']} + {p['tcp_offset_xyz']} m, "
+            f"{self._configured_kin.backend} kinematics; "
             f"{p['rate_hz']:g} Hz {p['command_interface']} commands on {self.resolve_topic_name(topic)}; "
             f"gripper backend {p['gripper_backend']}"
         )

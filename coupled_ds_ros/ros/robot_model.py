@@ -64,7 +64,7 @@ class RobotModelSource:
     def _use(self, kin: ArmKinematics) -> None:
         self._supervisor.set_kinematics(kin)
         self.origin = kin.source
-        self._node.get_logger().info(f"model from {kin.source}")
+        self._node.get_logger().info(f"model from {kin.source} ({kin.backend} kinematics)")
 
     def _on_reload(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self._supervisor.state in _MOVING:
