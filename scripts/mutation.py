@@ -6,7 +6,8 @@
 mutmut's settings (what it copies, which test files it runs) are the ``[mutmut]`` section of setup.cfg: the
 fast fake-clock unit tests only (no rclpy, no DDS). Each package is one ``mutmut run`` with one worker
 (``--jobs N``: N), at nice 15 (the machine is shared). ``--keep`` reuses ``mutants/`` (mutmut then re-checks
-only what changed); without it the run starts from scratch. ``--report-only`` writes the document from the results on disk.
+only what changed); without it the run starts from scratch. ``--report-only`` writes the document from the
+results on disk.
 
 Surviving mutants judged equivalent (no behaviour changes) are listed with the reason in
 test/mutation_equivalent.toml, keyed by a description that does not depend on mutmut's numbering::
