@@ -183,6 +183,21 @@ def test_a_bad_symmetry_axis_is_refused_with_its_value(bad):
         TargetTracker(TrackerConfig(symmetry_axis_obj=tuple(bad)))
 
 
+def test_a_symmetry_axis_of_any_length_is_made_unit():
+    assert np.array_equal(symmetry_axis([0.0, 0.0, 2.0]), [0.0, 0.0, 1.0])
+    assert symmetry_axis((3.0, 0.0, 4.0)) == pytest.approx([0.6, 0.0, 0.8], abs=1e-15)
+
+
+def test_a_symmetry_axis_exactly_1e_9_long_is_kept_and_a_shorter_one_is_none():
+    assert np.array_equal(symmetry_axis([1e-9, 0.0, 0.0]), [1.0, 0.0, 0.0])
+    assert symmetry_axis([5e-10, 0.0, 0.0]) is None
+
+
+def test_a_symmetry_axis_with_a_missing_component_is_refused_with_the_value_as_given():
+    with pytest.raises(ValueError, match=r"got \[0\.0, None, 1\.0\]"):
+        symmetry_axis([0.0, None, 1.0])
+
+
 def test_the_default_approach_line_passes_its_offset_from_the_base_axis():
     for p in (np.array([0.4, 0.0, 0.1]), np.array([0.3, 0.5, 0.12]), np.array([-0.2, -0.6, 0.1])):
         tracker = _tracker()
