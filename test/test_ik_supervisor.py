@@ -1013,6 +1013,15 @@ def test_the_follow_monitor_judges_the_filtered_ratio_only_for_commands_worth_ju
     assert (slow.timeout_s, slow.min_command_rad_s, slow.stalled_ratio, slow.filter_s) == (0.3, 0.05, 0.1, 0.03)
 
 
+def test_the_follow_monitor_judges_a_command_exactly_at_the_minimum():
+    from coupled_ds_ros.control.follow_monitor import FollowMonitor
+
+    f = FollowMonitor(timeout_s=0.25, min_command_rad_s=0.25, stalled_ratio=0.5, filter_s=0.0)
+    cmd = np.array([0.0, -0.25, 0.0, 0.0, 0.0, 0.0])
+    assert f.update(0.0, cmd, np.zeros(6)) and f.ratio == 0.0  # judged: stalled since 0.0
+    assert not f.update(0.25, cmd, np.zeros(6))  # stalled for the timeout: not following
+
+
 def test_the_follow_monitor_low_passes_command_and_measurement_alike():
     from coupled_ds_ros.control.follow_monitor import FollowMonitor
 
@@ -1047,6 +1056,36 @@ def test_the_workspace_guard_scales_the_outward_velocity_over_the_margin_only():
     off = Workspace(enabled=False)
     same, hit = off.limit(p, v)
     assert same is v and not hit
+
+
+def test_the_workspace_guard_slows_only_the_motion_out_through_the_x_min_face():
+    ws = Workspace(x_min_m=-0.5, margin_m=0.25)
+    p = np.array([-0.375, 0.0, 0.5])  # halfway into the margin of x_min, far from every other face
+    out, hit = ws.limit(p, np.array([-0.2, 0.1, 0.05]))
+    np.testing.assert_allclose(out, [-0.1, 0.1, 0.05], rtol=0.0, atol=1e-15)  # half the outward x part kept
+    assert hit is True
+    along, hit = ws.limit(p, np.array([0.0, 0.1, 0.0]))  # along the face: nothing to limit
+    np.testing.assert_array_equal(along, [0.0, 0.1, 0.0])
+    assert hit is False
+    away, hit = ws.limit(p, np.array([0.2, 0.0, -0.1]))
+    np.testing.assert_array_equal(away, [0.2, 0.0, -0.1])
+    assert hit is False
+
+
+def test_the_workspace_guard_checks_every_face_past_a_far_or_unthreatened_one():
+    near_x_max = Workspace(x_max_m=0.5, margin_m=0.25)  # x_min, the first face, is far
+    out, hit = near_x_max.limit(np.array([0.375, 0.0, 0.5]), np.array([0.2, 0.0, 0.0]))
+    np.testing.assert_allclose(out, [0.1, 0.0, 0.0], rtol=0.0, atol=1e-15)
+    assert hit is True
+    corner = Workspace(x_min_m=-0.5, y_min_m=-0.5, margin_m=0.25)  # leaving x_min, heading out through y_min
+    out, hit = corner.limit(np.array([-0.375, -0.375, 0.5]), np.array([0.2, -0.2, 0.0]))
+    np.testing.assert_allclose(out, [0.2, -0.1, 0.0], rtol=0.0, atol=1e-15)
+    assert hit is True
+
+
+def test_a_point_beyond_the_x_faces_is_named_by_its_face():
+    assert Workspace(x_min_m=-0.5).outside(np.array([-0.625, 0.0, 0.5])) == "125 mm beyond the x_min face"
+    assert Workspace(x_max_m=0.5).outside(np.array([0.625, 0.0, 0.5])) == "125 mm beyond the x_max face"
 
 
 def test_bad_workspaces_are_refused_naming_the_problem():
