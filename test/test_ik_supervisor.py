@@ -431,6 +431,58 @@ def test_a_protective_stop_gives_hold_and_the_resume_has_no_jump(kin):
     assert np.abs(cmds[-1]).max() > 0.05  # and motion resumed
 
 
+def _held(kin, **config):
+    """An arm frozen while it moved, cycled until the supervisor holds it; and the index of that first HOLD."""
+    arm = Arm(kin, resume_after_s=0.0, follow_timeout_s=0.2, **config)
+    arm.run_until(lambda h: np.abs(h[1]).max() > 0.05)
+    arm.frozen = True
+    arm.run_until(lambda h: h[2] is State.HOLD)
+    return arm, len(arm.history) - 1
+
+
+def test_a_held_arm_waits_hold_s_then_probes_one_step_and_resumes_after_five_executed_probes(kin):
+    arm, i_hold = _held(kin, hold_s=0.3)
+    arm.cycle(200)
+    t_hold = arm.history[i_hold][0]
+    for t, cmd, state, reason in arm.history[i_hold + 1:]:
+        assert state is State.HOLD
+        if t - t_hold < 0.3 - 1e-6:
+            assert reason == "holding: waiting for the arm to follow again"
+            assert not cmd.any()
+        elif t - t_hold > 0.3 + 1e-6:
+            assert reason == "probing: is the arm moving again?"
+            assert np.abs(cmd).max() == pytest.approx(10.0 * DT, rel=1e-9)  # one acceleration step
+    arm.frozen = False
+    start = len(arm.history)
+    arm.cycle(10)
+    states = [h[2] for h in arm.history[start:]]
+    # the first cycle still sees the frozen arm; the arm executes the probes of the first five, and the sixth
+    # sees its fifth executed probe: released
+    assert states[:5] == [State.HOLD] * 5 and states[5:] == [State.TRACKING] * 5
+    assert {h[3] for h in arm.history[start:start + 5]} == {"probing: is the arm moving again?"}
+
+
+def test_probing_starts_once_hold_s_has_passed_exactly(kin):
+    first, i_hold = _held(kin)
+    first.cycle(150)
+    hold_s = first.history[i_hold + 150][0] - first.history[i_hold][0]  # the fake clock is deterministic
+    arm, i = _held(kin, hold_s=hold_s)
+    assert i == i_hold
+    arm.cycle(150)
+    assert arm.history[i + 149][3] == "holding: waiting for the arm to follow again"
+    assert arm.history[i + 150][3] == "probing: is the arm moving again?"
+
+
+def test_a_probe_for_a_zero_twist_releases_the_hold_and_tracking_goes_on(kin):
+    arm, i_hold = _held(kin, hold_s=0.0)
+    arm.cycle(3)
+    assert [h[3] for h in arm.history[i_hold + 1:]] == ["probing: is the arm moving again?"] * 3
+    arm.twist = np.zeros(6)  # nothing asked: nothing to probe with, the arm still frozen
+    arm.cycle(6)
+    assert [h[2] for h in arm.history[-6:]] == [State.TRACKING] * 6
+    assert not np.any([h[1] for h in arm.history[-6:]])
+
+
 def test_a_probe_counts_as_executed_from_half_the_command_on():
     from coupled_ds_ros.control.follow_monitor import FollowMonitor
 
