@@ -565,6 +565,17 @@ def test_the_tcp_stops_at_the_table_plane(kin):
     assert p[0] - p0[0] > 0.02  # motion along the table carried on
 
 
+def test_near_a_face_the_dls_gets_the_limited_linear_part_and_the_whole_angular_part(kin):
+    p0, _ = kin.fk(Q0)
+    ws = Workspace(table_z_m=p0[2] - 0.03, margin_m=0.05)  # 3 cm above the table: keep 3/5 of the way down
+    arm = Arm(kin, resume_after_s=0.0, workspace=ws, dls=fast_dls())
+    arm.twist = np.array([0.02, 0.0, -0.1, 0.0, 0.1, 0.2])
+    _, cmd, state, _ = arm.cycle()
+    assert state is State.TRACKING
+    expected = DlsIkController(kin, fast_dls()).step(Q0, np.array([0.02, 0.0, -0.06, 0.0, 0.1, 0.2]), DT)
+    np.testing.assert_allclose(cmd, expected, rtol=0.0, atol=1e-9)
+
+
 def test_a_second_source_on_an_input_is_a_fault_with_a_ramped_stop(kin):
     arm = Arm(kin, resume_after_s=0.0)
     arm.twist = 5 * TWIST
@@ -1164,6 +1175,38 @@ def test_a_command_never_exceeds_the_joint_speed_limit_even_after_one_above_it(k
     for _ in range(20):
         arm.cycle()
         assert float(np.abs(arm.history[-1][1]).max()) <= 1.5 + 1e-9
+
+
+def test_without_link_clearance_the_acceleration_limit_goes_on_from_the_speed_limited_command(kin):
+    arm = Arm(kin, resume_after_s=0.0, workspace=Workspace(link_clearance_enabled=False),
+              dls=DlsConfig(joint_speed_limit_rad_s=1.5, joint_accel_limit_rad_s2=10.0))
+    assert arm.sup.clearance is None
+    arm.cycle(5)
+    arm.twist = kin.jacobian(arm.q) @ np.array([0.0, 0.0, 0.0, 1.5, 0.0, 0.0])  # wrist 1 at its limit
+    arm.sup.controller.qdot_prev_rad_s = np.array([0.0, 0.0, 0.0, 1.6, 0.0, 0.0])  # above it
+    arm.cycle()
+    assert arm.sup.last_qdot_model[3] == pytest.approx(1.5, abs=1e-9)  # sent: scaled to the limit
+    arm.twist = np.zeros(6)
+    arm.cycle()
+    assert arm.sup.last_qdot_model[3] == pytest.approx(1.5 - 10.0 * DT, abs=1e-6)  # one step down from 1.5
+
+
+def test_under_link_clearance_the_acceleration_limit_goes_on_from_the_command_sent(kin):
+    ws = Workspace(link_clearance_enabled=True, link_clearance_m=0.02, link_margin_m=0.03)
+    arm = Arm(kin, q=Q_FOLDED, resume_after_s=0.0, workspace=ws, follow_timeout_s=10.0,
+              dls=DlsConfig(joint_speed_limit_rad_s=1.5, joint_accel_limit_rad_s2=10.0))
+    limited = 0
+    for _ in range(150):
+        arm.twist = _shoulder_down_twist(kin, arm.q)
+        arm.cycle()
+        limited += arm.sup.clearance.limited_points > 0
+    assert limited > 10
+    assert np.abs(np.diff(arm.commands, axis=0)).max() <= 10.0 * DT + 1e-9
+    sent = arm.sup.last_qdot_model.copy()  # the clearance cut the shoulder's −0.3 rad/s to about −0.02
+    arm.twist = -_shoulder_down_twist(kin, arm.q)  # lift
+    arm.cycle()
+    # the acceleration step starts from what was sent, not from the DLS's −0.3 rad/s: a whole step up at once
+    assert arm.sup.last_qdot_model[1] - sent[1] > 0.9 * 10.0 * DT
 
 
 def test_the_lowest_housing_is_reported_with_its_link(kin):
