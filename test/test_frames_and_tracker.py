@@ -718,3 +718,29 @@ def test_the_occlusion_position_of_the_configuration_is_used():
     tracker = TargetTracker(TrackerConfig(occluded_position_m=(0.5, 0.0, 0.0)))
     assert tracker.update(1.0, 1.0, np.array([0.5, 0.0, 0.0]), Q_I, "map").reason is DropReason.OCCLUDED
     assert tracker.update(1.0, 1.0, np.zeros(3), Q_I, "map").accepted
+
+
+def test_the_gate_accepts_a_turn_of_exactly_the_reachable_angle():
+    gate = OutlierGate(max_speed_m_s=1.0, max_angular_speed_rad_s=math.pi, slack_m=0.0, slack_rad=0.0)
+    p = np.array([0.5, 0.0, 0.2])
+    assert gate.check(10.0, p, np.array([1.0, 0.0, 0.0, 0.0])) is GateDecision.ACCEPTED
+    # half a turn about x in 1 s at π rad/s: exactly reachable
+    assert gate.would_accept(11.0, p, np.array([0.0, 1.0, 0.0, 0.0]))
+    assert not gate.would_accept(10.5, p, np.array([0.0, 1.0, 0.0, 0.0]))
+
+
+@pytest.mark.parametrize("hysteresis, ok", [(0.0, True), (math.pi, True), (-0.25, False), (3.25, False),
+                                            (math.nan, False)])
+def test_the_symmetry_hysteresis_is_checked_to_lie_in_0_to_pi_inclusive(hysteresis, ok):
+    problem = TrackerConfig(symmetry_hysteresis_rad=hysteresis).problem()
+    if ok:
+        assert problem is None
+    else:
+        assert problem == f"symmetry_hysteresis_rad must be in [0, π] rad, got {hysteresis}"
+
+
+def test_the_twist_estimator_takes_a_pose_given_as_numeric_text():
+    est = TwistEstimator(cutoff_hz=5.0)
+    assert est.update(0.0, ["0.5", "0", "0.25"], ["1", "0", "0", "0"])
+    assert est.update(0.125, ["0.625", "0", "0.25"], ["1", "0", "0", "0"])  # 1 m/s along x
+    assert est.linear[0] > 0.0 and est.linear[1] == 0.0 and not est.angular.any()
