@@ -1,8 +1,11 @@
 """DsController with a fake clock: re-anchoring against finite differences, staleness to the cycle, frames."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
+from coupled_ds_ros.control import ds_controller
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
 from coupled_ds_ros.control.state import State
 from coupled_ds_ros.core import quaternion as quat
@@ -505,3 +508,99 @@ def test_the_window_speed_scales_with_the_motion_down_to_micrometres(default_ds)
         speeds.append(c.target_window_speed_m_s()[0])
     assert speeds[0] > 0.0
     assert speeds[1] == pytest.approx(scale * speeds[0], rel=1e-12, abs=0.0)
+
+
+# Stand-off timing on an exact clock: ticks 1/512 s apart, positions and speeds exact in binary.
+TICK = 1.0 / 512
+P_S = np.array([0.5, 0.0, 0.25])  # a still grasp position (m)
+P_FAR = np.array([0.25, 0.0, 0.375])  # the TCP, well behind it
+STANDOFF = DsConfig(standoff_m=0.05, standoff_speed_m_s=0.25, standoff_hold_s=0.25, standoff_rate_m_s=0.05)
+
+
+def _tick(c, t, p=P_S, v=(0.0, 0.0, 0.0)):
+    """One target sample with its twist, one TCP pose and one DS step at ``t``; the stand-off after it."""
+    c.on_target(t, "base_link", p, Q_G)
+    c.on_target_twist(t, "base_link", np.array(v, dtype=float), np.zeros(3))
+    c.on_ee_pose(t, "base_link", P_FAR, Q_G)
+    out = c.step(t)
+    return c.standoff_now_m, out
+
+
+def test_a_new_controller_waits_for_a_target_with_nothing_held(default_ds):
+    c = DsController(default_ds)
+    assert c.ds is default_ds
+    assert c.state is State.WAITING_FOR_TARGET and c.reason == "no target received yet"
+    assert c.ee_pose is None and c.target is None and c.last_relative_pose is None
+
+
+@pytest.mark.parametrize("have_kernel", [True, False])
+def test_the_compiled_tick_is_warmed_up_when_the_controller_is_built(default_ds, monkeypatch, have_kernel):
+    warmed = []
+    monkeypatch.setattr(ds_controller.ds_step_kernel, "HAVE_KERNEL", have_kernel)
+    monkeypatch.setattr(ds_controller.ds_step_kernel, "warm", warmed.append)
+    c = DsController(default_ds)
+    assert c.compiled is have_kernel
+    assert len(warmed) == (1 if have_kernel else 0)
+    if have_kernel:
+        assert warmed[0] is c.evaluator.kernel_args
+
+
+def test_the_standoff_holds_one_window_after_the_last_motion_and_a_longer_window_must_fill_first(default_ds):
+    c = DsController(default_ds, STANDOFF)
+    trace = {}
+    for k in range(-256, 257):  # 7.5 s to 8.5 s; the target moves (a 1 m/s twist) only at 8.0 s
+        t = 8.0 + k * TICK
+        trace[t] = _tick(c, t, v=(1.0, 0.0, 0.0) if k == 0 else (0.0, 0.0, 0.0))[0]
+    assert all(s == 0.0 for t, s in trace.items() if t < 8.0)
+    assert all(s == 0.05 for t, s in trace.items() if 8.0 <= t < 8.25)  # one whole window after the motion
+    assert trace[8.25] == pytest.approx(0.05 - 0.05 * TICK, rel=1e-12)  # then at its rate
+    assert trace[8.5] == pytest.approx(0.05 - 0.05 * (0.25 + TICK), rel=1e-12)  # the ticks of 8.25 s to 8.5 s
+    c.config = dataclasses.replace(STANDOFF, standoff_hold_s=0.5)  # a longer window: it holds 0.25 s so far
+    later = {t: _tick(c, t)[0] for t in (8.5 + k * TICK for k in range(1, 130))}
+    assert all(s == trace[8.5] for t, s in later.items() if t < 8.75)  # not closing in until it is full
+    assert later[8.75] == pytest.approx(trace[8.5] - 0.05 * TICK, rel=1e-12)
+
+
+def test_the_standoff_closes_in_once_span_and_rest_reach_the_window_less_1e_9_exactly(default_ds):
+    c = DsController(default_ds, dataclasses.replace(STANDOFF, standoff_hold_s=0.5))
+    assert _tick(c, 0.0, v=(1.0, 0.0, 0.0))[0] == 0.05  # moving at 0 s: the first sample of the window
+    for k in range(1, 256):
+        assert _tick(c, k * TICK)[0] == 0.05
+    t_full = 0.5 - 1e-9  # the window, to the tolerance: as long since the motion, as long since the first sample
+    assert _tick(c, t_full)[0] == pytest.approx(0.05 - 0.05 * (t_full - 255 * TICK), rel=1e-12)
+
+
+def test_a_twist_above_twice_the_standoff_speed_engages_it_and_exactly_twice_does_not(default_ds):
+    c = DsController(default_ds, STANDOFF)  # threshold 0.25 m/s: the twist alone counts from 0.5 m/s
+    for k in range(64):
+        _tick(c, 8.0 + k * TICK)
+    assert _tick(c, 8.125, v=(0.0, 0.5, 0.0))[0] == 0.0
+    standoff, out = _tick(c, 8.125 + TICK, v=(0.0, 0.625, 0.0))  # 2.5 × the threshold
+    assert standoff == 0.05 and out.reason == "holding 50 mm behind the moving target"
+
+
+def test_a_window_speed_exactly_at_the_standoff_speed_does_not_engage_it(default_ds):
+    c = DsController(default_ds, STANDOFF)
+    c.on_target(8.0, "base_link", P_S, Q_G)
+    c.on_target(8.25, "base_link", P_S + np.array([0.0625, 0.0, 0.0]), Q_G)
+    assert c.target_window_speed_m_s() == (0.25, 0.25)  # 62.5 mm in the 0.25 s window
+    c.on_ee_pose(8.25, "base_link", P_FAR, Q_G)
+    c.step(8.25)
+    assert c.standoff_now_m == 0.0
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_the_standoff_reason_gives_it_in_whole_millimetres(default_ds, compiled):
+    c = DsController(default_ds, dataclasses.replace(STANDOFF, standoff_m=0.75))
+    c.compiled = compiled
+    standoff, out = _tick(c, 8.0, v=(1.0, 0.0, 0.0))
+    assert standoff == 0.75
+    assert out.state is State.TRACKING and out.reason == "holding 750 mm behind the moving target"
+
+
+def test_the_window_drops_a_sample_exactly_one_window_older_than_the_next(default_ds):
+    c = DsController(default_ds, STANDOFF)
+    c.on_target(8.0, "base_link", P_S, Q_G)
+    c.on_target(8.25, "base_link", P_S, Q_G)
+    c.on_target(8.5, "base_link", P_S + np.array([0.125, 0.0, 0.0]), Q_G)  # 8.0 s is one window before 8.25 s
+    assert c.target_window_speed_m_s() == (0.5, 0.25)  # 125 mm from 8.25 s to 8.5 s
