@@ -1209,6 +1209,42 @@ def test_under_link_clearance_the_acceleration_limit_goes_on_from_the_command_se
     assert arm.sup.last_qdot_model[1] - sent[1] > 0.9 * 10.0 * DT
 
 
+def _clearance_by_the_docstring(lc, q, qdot):
+    """LinkClearance.limit as its module docstring has it, on finite-difference height rates: for each point
+    below clearance + margin moving down, the smallest change of q̇ that scales its downward rate by keep;
+    two passes over the points."""
+    eps = 1e-6
+    h = lc.heights_m(q)
+    rates = np.array([(lc.heights_m(q + eps * e) - lc.heights_m(q - eps * e)) / (2 * eps) for e in np.eye(6)]).T
+    rows = []
+    for i in np.flatnonzero(h < lc.clearance_m + lc.margin_m):
+        a = rates[i]
+        if a @ qdot < 0.0:
+            rows.append((a, min(max((h[i] - lc.clearance_m) / lc.margin_m, 0.0), 1.0) * (a @ qdot)))
+    out = np.array(qdot, dtype=float)
+    for _ in range(2):
+        for a, floor in rows:
+            if floor - a @ out > 0.0:
+                out = out + (floor - a @ out) / (a @ a) * a
+    return out
+
+
+@pytest.mark.parametrize("q, qdot", [
+    ([0.574, -1.685, 0.212, -0.641, 1.765, -2.495], [-0.632, -1.614, -0.679, 1.59, -1.056, -1.868]),
+    ([-0.199, -1.501, -2.19, 0.269, 2.687, 1.797], [0.207, 1.799, -2.436, -2.363, -0.671, -0.402]),
+    # the upper arm neither rises nor falls (shoulder still): it is not held level by the others' corrections
+    ([-0.085, -1.447, -2.033, -1.992, -2.742, 0.127], [0.0, 0.0, -2.213, -0.325, -1.231, -0.4]),
+])  # fmt: skip
+def test_link_clearance_makes_two_passes_over_the_points_moving_down_only(kin, q, qdot):
+    from coupled_ds_ros.control.link_clearance import LinkClearance
+
+    lc = LinkClearance(kin, table_z_m=0.0, clearance_m=0.0, margin_m=1.0)  # every point within 1 m is low
+    q, qdot = np.array(q), np.array(qdot)
+    limited = lc.limit(q, qdot)
+    assert lc.limited_points >= 2
+    np.testing.assert_allclose(limited, _clearance_by_the_docstring(lc, q, qdot), rtol=0.0, atol=1e-6)
+
+
 def test_the_lowest_housing_is_reported_with_its_link(kin):
     from coupled_ds_ros.control.link_clearance import LinkClearance
 
