@@ -347,6 +347,68 @@ def test_vicon_noise_on_a_still_target_does_not_restart_the_dwell_of_the_smoothe
         assert closed_at is None
 
 
+def _gate_after(arm, samples):
+    """Feed (cycles before, p, q) target samples straight to the supervisor, one cycle each after it; the close
+    gate's (position m, orientation rad) error after the last, and the times the samples were taken at."""
+    times = []
+    for cycles, p, q in samples:
+        arm.cycle(cycles)
+        times.append(arm.t)
+        assert arm.sup.on_target(arm.t, FRAME, p, q) is None
+        arm.cycle()
+    return (arm.sup.monitor.position_error_m, arm.sup.monitor.orientation_error_rad), times
+
+
+def _rot_x(angle_rad):
+    return np.array([math.cos(angle_rad / 2), math.sin(angle_rad / 2), 0.0, 0.0])
+
+
+def _after_cycles(t, n):
+    for _ in range(n):
+        t = round(t + DT, 9)
+    return t
+
+
+def _smoothing_arm(kin):
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=10.0, grasp_target_smoothing_s=0.125, target_timeout_s=0.5)
+    arm.twist = np.zeros(6)  # the arm stays where it is: the TCP is the reference of the gate's errors
+    return arm
+
+
+def test_the_smoothed_gate_blends_a_sample_of_the_other_sign_as_the_same_rotation(kin):
+    arm = _smoothing_arm(kin)
+    p, q = arm.tcp()
+    q2 = -quat.mul(q, _rot_x(0.02))  # 0.02 rad on, sent with the other sign
+    (pos_err, ori_err), (t1, t2) = _gate_after(arm, [(1, p, q), (25, p, q2)])
+    alpha = 1.0 - math.exp(-(t2 - t1) / 0.125)
+    # normalised lerp from q toward q ⊗ R_x(0.02) by alpha: a rotation about x from the TCP's orientation
+    expected = 2.0 * math.atan2(alpha * math.sin(0.01), (1.0 - alpha) + alpha * math.cos(0.01))
+    assert 0.2 < alpha < 0.5 and pos_err < 1e-12
+    assert ori_err == pytest.approx(expected, abs=1e-9)
+
+
+def test_the_smoothed_gate_blends_a_sample_exactly_half_a_turn_away_as_given(kin):
+    arm = _smoothing_arm(kin)
+    p, q_tcp = arm.tcp()
+    arm.cycle()
+    t1 = _after_cycles(arm.t, 1)
+    alpha = 1.0 - math.exp(-(_after_cycles(t1, 26) - t1) / 0.125)
+    theta = 2.0 * math.atan2(alpha, 1.0 - alpha)  # nlerp from q toward q ⊗ [0, 1, 0, 0] by alpha: R_x(theta)
+    a, b, c, d = quat.mul(q_tcp, _rot_x(-theta))
+    half_turn = np.array([-b, a, d, -c])  # (a, b, c, d) ⊗ [0, 1, 0, 0]: its dot with (a, b, c, d) is exactly 0
+    (_, ori_err), times = _gate_after(arm, [(1, p, np.array([a, b, c, d])), (25, p, half_turn)])
+    assert times == [t1, _after_cycles(t1, 26)]
+    assert ori_err < 1e-6  # turned by +theta, back onto the TCP (−q would turn it by −theta: 2 theta off)
+
+
+def test_the_smoothed_gate_restarts_from_the_raw_sample_after_a_stale_gap(kin):
+    arm = _smoothing_arm(kin)
+    p, q = arm.tcp()
+    (pos_err, _), (t1, t2) = _gate_after(arm, [(1, p, q), (300, p + np.array([0.0, 0.1, 0.0]), q)])
+    assert t2 - t1 > 0.5  # the first sample went stale
+    assert pos_err == pytest.approx(0.1, abs=1e-12)
+
+
 def test_a_target_in_motion_never_triggers_the_close(kin):
     arm = Arm(kin, resume_after_s=0.0)
     converge_target(arm)
