@@ -347,6 +347,68 @@ def test_vicon_noise_on_a_still_target_does_not_restart_the_dwell_of_the_smoothe
         assert closed_at is None
 
 
+def _gate_after(arm, samples):
+    """Feed (cycles before, p, q) target samples straight to the supervisor, one cycle each after it; the close
+    gate's (position m, orientation rad) error after the last, and the times the samples were taken at."""
+    times = []
+    for cycles, p, q in samples:
+        arm.cycle(cycles)
+        times.append(arm.t)
+        assert arm.sup.on_target(arm.t, FRAME, p, q) is None
+        arm.cycle()
+    return (arm.sup.monitor.position_error_m, arm.sup.monitor.orientation_error_rad), times
+
+
+def _rot_x(angle_rad):
+    return np.array([math.cos(angle_rad / 2), math.sin(angle_rad / 2), 0.0, 0.0])
+
+
+def _after_cycles(t, n):
+    for _ in range(n):
+        t = round(t + DT, 9)
+    return t
+
+
+def _smoothing_arm(kin):
+    arm = Arm(kin, resume_after_s=0.0, grasp_dwell_s=10.0, grasp_target_smoothing_s=0.125, target_timeout_s=0.5)
+    arm.twist = np.zeros(6)  # the arm stays where it is: the TCP is the reference of the gate's errors
+    return arm
+
+
+def test_the_smoothed_gate_blends_a_sample_of_the_other_sign_as_the_same_rotation(kin):
+    arm = _smoothing_arm(kin)
+    p, q = arm.tcp()
+    q2 = -quat.mul(q, _rot_x(0.02))  # 0.02 rad on, sent with the other sign
+    (pos_err, ori_err), (t1, t2) = _gate_after(arm, [(1, p, q), (25, p, q2)])
+    alpha = 1.0 - math.exp(-(t2 - t1) / 0.125)
+    # normalised lerp from q toward q ⊗ R_x(0.02) by alpha: a rotation about x from the TCP's orientation
+    expected = 2.0 * math.atan2(alpha * math.sin(0.01), (1.0 - alpha) + alpha * math.cos(0.01))
+    assert 0.2 < alpha < 0.5 and pos_err < 1e-12
+    assert ori_err == pytest.approx(expected, abs=1e-9)
+
+
+def test_the_smoothed_gate_blends_a_sample_exactly_half_a_turn_away_as_given(kin):
+    arm = _smoothing_arm(kin)
+    p, q_tcp = arm.tcp()
+    arm.cycle()
+    t1 = _after_cycles(arm.t, 1)
+    alpha = 1.0 - math.exp(-(_after_cycles(t1, 26) - t1) / 0.125)
+    theta = 2.0 * math.atan2(alpha, 1.0 - alpha)  # nlerp from q toward q ⊗ [0, 1, 0, 0] by alpha: R_x(theta)
+    a, b, c, d = quat.mul(q_tcp, _rot_x(-theta))
+    half_turn = np.array([-b, a, d, -c])  # (a, b, c, d) ⊗ [0, 1, 0, 0]: its dot with (a, b, c, d) is exactly 0
+    (_, ori_err), times = _gate_after(arm, [(1, p, np.array([a, b, c, d])), (25, p, half_turn)])
+    assert times == [t1, _after_cycles(t1, 26)]
+    assert ori_err < 1e-6  # turned by +theta, back onto the TCP (−q would turn it by −theta: 2 theta off)
+
+
+def test_the_smoothed_gate_restarts_from_the_raw_sample_after_a_stale_gap(kin):
+    arm = _smoothing_arm(kin)
+    p, q = arm.tcp()
+    (pos_err, _), (t1, t2) = _gate_after(arm, [(1, p, q), (300, p + np.array([0.0, 0.1, 0.0]), q)])
+    assert t2 - t1 > 0.5  # the first sample went stale
+    assert pos_err == pytest.approx(0.1, abs=1e-12)
+
+
 def test_a_target_in_motion_never_triggers_the_close(kin):
     arm = Arm(kin, resume_after_s=0.0)
     converge_target(arm)
@@ -431,6 +493,58 @@ def test_a_protective_stop_gives_hold_and_the_resume_has_no_jump(kin):
     assert np.abs(cmds[-1]).max() > 0.05  # and motion resumed
 
 
+def _held(kin, **config):
+    """An arm frozen while it moved, cycled until the supervisor holds it; and the index of that first HOLD."""
+    arm = Arm(kin, resume_after_s=0.0, follow_timeout_s=0.2, **config)
+    arm.run_until(lambda h: np.abs(h[1]).max() > 0.05)
+    arm.frozen = True
+    arm.run_until(lambda h: h[2] is State.HOLD)
+    return arm, len(arm.history) - 1
+
+
+def test_a_held_arm_waits_hold_s_then_probes_one_step_and_resumes_after_five_executed_probes(kin):
+    arm, i_hold = _held(kin, hold_s=0.3)
+    arm.cycle(200)
+    t_hold = arm.history[i_hold][0]
+    for t, cmd, state, reason in arm.history[i_hold + 1:]:
+        assert state is State.HOLD
+        if t - t_hold < 0.3 - 1e-6:
+            assert reason == "holding: waiting for the arm to follow again"
+            assert not cmd.any()
+        elif t - t_hold > 0.3 + 1e-6:
+            assert reason == "probing: is the arm moving again?"
+            assert np.abs(cmd).max() == pytest.approx(10.0 * DT, rel=1e-9)  # one acceleration step
+    arm.frozen = False
+    start = len(arm.history)
+    arm.cycle(10)
+    states = [h[2] for h in arm.history[start:]]
+    # the first cycle still sees the frozen arm; the arm executes the probes of the first five, and the sixth
+    # sees its fifth executed probe: released
+    assert states[:5] == [State.HOLD] * 5 and states[5:] == [State.TRACKING] * 5
+    assert {h[3] for h in arm.history[start:start + 5]} == {"probing: is the arm moving again?"}
+
+
+def test_probing_starts_once_hold_s_has_passed_exactly(kin):
+    first, i_hold = _held(kin)
+    first.cycle(150)
+    hold_s = first.history[i_hold + 150][0] - first.history[i_hold][0]  # the fake clock is deterministic
+    arm, i = _held(kin, hold_s=hold_s)
+    assert i == i_hold
+    arm.cycle(150)
+    assert arm.history[i + 149][3] == "holding: waiting for the arm to follow again"
+    assert arm.history[i + 150][3] == "probing: is the arm moving again?"
+
+
+def test_a_probe_for_a_zero_twist_releases_the_hold_and_tracking_goes_on(kin):
+    arm, i_hold = _held(kin, hold_s=0.0)
+    arm.cycle(3)
+    assert [h[3] for h in arm.history[i_hold + 1:]] == ["probing: is the arm moving again?"] * 3
+    arm.twist = np.zeros(6)  # nothing asked: nothing to probe with, the arm still frozen
+    arm.cycle(6)
+    assert [h[2] for h in arm.history[-6:]] == [State.TRACKING] * 6
+    assert not np.any([h[1] for h in arm.history[-6:]])
+
+
 def test_a_probe_counts_as_executed_from_half_the_command_on():
     from coupled_ds_ros.control.follow_monitor import FollowMonitor
 
@@ -511,6 +625,17 @@ def test_the_tcp_stops_at_the_table_plane(kin):
     p, _ = arm.tcp()
     assert p[2] >= ws.table_z_m - 1e-4
     assert p[0] - p0[0] > 0.02  # motion along the table carried on
+
+
+def test_near_a_face_the_dls_gets_the_limited_linear_part_and_the_whole_angular_part(kin):
+    p0, _ = kin.fk(Q0)
+    ws = Workspace(table_z_m=p0[2] - 0.03, margin_m=0.05)  # 3 cm above the table: keep 3/5 of the way down
+    arm = Arm(kin, resume_after_s=0.0, workspace=ws, dls=fast_dls())
+    arm.twist = np.array([0.02, 0.0, -0.1, 0.0, 0.1, 0.2])
+    _, cmd, state, _ = arm.cycle()
+    assert state is State.TRACKING
+    expected = DlsIkController(kin, fast_dls()).step(Q0, np.array([0.02, 0.0, -0.06, 0.0, 0.1, 0.2]), DT)
+    np.testing.assert_allclose(cmd, expected, rtol=0.0, atol=1e-9)
 
 
 def test_a_second_source_on_an_input_is_a_fault_with_a_ramped_stop(kin):
@@ -1013,6 +1138,15 @@ def test_the_follow_monitor_judges_the_filtered_ratio_only_for_commands_worth_ju
     assert (slow.timeout_s, slow.min_command_rad_s, slow.stalled_ratio, slow.filter_s) == (0.3, 0.05, 0.1, 0.03)
 
 
+def test_the_follow_monitor_judges_a_command_exactly_at_the_minimum():
+    from coupled_ds_ros.control.follow_monitor import FollowMonitor
+
+    f = FollowMonitor(timeout_s=0.25, min_command_rad_s=0.25, stalled_ratio=0.5, filter_s=0.0)
+    cmd = np.array([0.0, -0.25, 0.0, 0.0, 0.0, 0.0])
+    assert f.update(0.0, cmd, np.zeros(6)) and f.ratio == 0.0  # judged: stalled since 0.0
+    assert not f.update(0.25, cmd, np.zeros(6))  # stalled for the timeout: not following
+
+
 def test_the_follow_monitor_low_passes_command_and_measurement_alike():
     from coupled_ds_ros.control.follow_monitor import FollowMonitor
 
@@ -1049,6 +1183,36 @@ def test_the_workspace_guard_scales_the_outward_velocity_over_the_margin_only():
     assert same is v and not hit
 
 
+def test_the_workspace_guard_slows_only_the_motion_out_through_the_x_min_face():
+    ws = Workspace(x_min_m=-0.5, margin_m=0.25)
+    p = np.array([-0.375, 0.0, 0.5])  # halfway into the margin of x_min, far from every other face
+    out, hit = ws.limit(p, np.array([-0.2, 0.1, 0.05]))
+    np.testing.assert_allclose(out, [-0.1, 0.1, 0.05], rtol=0.0, atol=1e-15)  # half the outward x part kept
+    assert hit is True
+    along, hit = ws.limit(p, np.array([0.0, 0.1, 0.0]))  # along the face: nothing to limit
+    np.testing.assert_array_equal(along, [0.0, 0.1, 0.0])
+    assert hit is False
+    away, hit = ws.limit(p, np.array([0.2, 0.0, -0.1]))
+    np.testing.assert_array_equal(away, [0.2, 0.0, -0.1])
+    assert hit is False
+
+
+def test_the_workspace_guard_checks_every_face_past_a_far_or_unthreatened_one():
+    near_x_max = Workspace(x_max_m=0.5, margin_m=0.25)  # x_min, the first face, is far
+    out, hit = near_x_max.limit(np.array([0.375, 0.0, 0.5]), np.array([0.2, 0.0, 0.0]))
+    np.testing.assert_allclose(out, [0.1, 0.0, 0.0], rtol=0.0, atol=1e-15)
+    assert hit is True
+    corner = Workspace(x_min_m=-0.5, y_min_m=-0.5, margin_m=0.25)  # leaving x_min, heading out through y_min
+    out, hit = corner.limit(np.array([-0.375, -0.375, 0.5]), np.array([0.2, -0.2, 0.0]))
+    np.testing.assert_allclose(out, [0.2, -0.1, 0.0], rtol=0.0, atol=1e-15)
+    assert hit is True
+
+
+def test_a_point_beyond_the_x_faces_is_named_by_its_face():
+    assert Workspace(x_min_m=-0.5).outside(np.array([-0.625, 0.0, 0.5])) == "125 mm beyond the x_min face"
+    assert Workspace(x_max_m=0.5).outside(np.array([0.625, 0.0, 0.5])) == "125 mm beyond the x_max face"
+
+
 def test_bad_workspaces_are_refused_naming_the_problem():
     with pytest.raises(ValueError, match=r"^empty workspace box \(x: min 0.5 m ≥ max 0.5 m\)$"):
         Workspace(x_min_m=0.5, x_max_m=0.5)
@@ -1073,6 +1237,74 @@ def test_a_command_never_exceeds_the_joint_speed_limit_even_after_one_above_it(k
     for _ in range(20):
         arm.cycle()
         assert float(np.abs(arm.history[-1][1]).max()) <= 1.5 + 1e-9
+
+
+def test_without_link_clearance_the_acceleration_limit_goes_on_from_the_speed_limited_command(kin):
+    arm = Arm(kin, resume_after_s=0.0, workspace=Workspace(link_clearance_enabled=False),
+              dls=DlsConfig(joint_speed_limit_rad_s=1.5, joint_accel_limit_rad_s2=10.0))
+    assert arm.sup.clearance is None
+    arm.cycle(5)
+    arm.twist = kin.jacobian(arm.q) @ np.array([0.0, 0.0, 0.0, 1.5, 0.0, 0.0])  # wrist 1 at its limit
+    arm.sup.controller.qdot_prev_rad_s = np.array([0.0, 0.0, 0.0, 1.6, 0.0, 0.0])  # above it
+    arm.cycle()
+    assert arm.sup.last_qdot_model[3] == pytest.approx(1.5, abs=1e-9)  # sent: scaled to the limit
+    arm.twist = np.zeros(6)
+    arm.cycle()
+    assert arm.sup.last_qdot_model[3] == pytest.approx(1.5 - 10.0 * DT, abs=1e-6)  # one step down from 1.5
+
+
+def test_under_link_clearance_the_acceleration_limit_goes_on_from_the_command_sent(kin):
+    ws = Workspace(link_clearance_enabled=True, link_clearance_m=0.02, link_margin_m=0.03)
+    arm = Arm(kin, q=Q_FOLDED, resume_after_s=0.0, workspace=ws, follow_timeout_s=10.0,
+              dls=DlsConfig(joint_speed_limit_rad_s=1.5, joint_accel_limit_rad_s2=10.0))
+    limited = 0
+    for _ in range(150):
+        arm.twist = _shoulder_down_twist(kin, arm.q)
+        arm.cycle()
+        limited += arm.sup.clearance.limited_points > 0
+    assert limited > 10
+    assert np.abs(np.diff(arm.commands, axis=0)).max() <= 10.0 * DT + 1e-9
+    sent = arm.sup.last_qdot_model.copy()  # the clearance cut the shoulder's −0.3 rad/s to about −0.02
+    arm.twist = -_shoulder_down_twist(kin, arm.q)  # lift
+    arm.cycle()
+    # the acceleration step starts from what was sent, not from the DLS's −0.3 rad/s: a whole step up at once
+    assert arm.sup.last_qdot_model[1] - sent[1] > 0.9 * 10.0 * DT
+
+
+def _clearance_by_the_docstring(lc, q, qdot):
+    """LinkClearance.limit as its module docstring has it, on finite-difference height rates: for each point
+    below clearance + margin moving down, the smallest change of q̇ that scales its downward rate by keep;
+    two passes over the points."""
+    eps = 1e-6
+    h = lc.heights_m(q)
+    rates = np.array([(lc.heights_m(q + eps * e) - lc.heights_m(q - eps * e)) / (2 * eps) for e in np.eye(6)]).T
+    rows = []
+    for i in np.flatnonzero(h < lc.clearance_m + lc.margin_m):
+        a = rates[i]
+        if a @ qdot < 0.0:
+            rows.append((a, min(max((h[i] - lc.clearance_m) / lc.margin_m, 0.0), 1.0) * (a @ qdot)))
+    out = np.array(qdot, dtype=float)
+    for _ in range(2):
+        for a, floor in rows:
+            if floor - a @ out > 0.0:
+                out = out + (floor - a @ out) / (a @ a) * a
+    return out
+
+
+@pytest.mark.parametrize("q, qdot", [
+    ([0.574, -1.685, 0.212, -0.641, 1.765, -2.495], [-0.632, -1.614, -0.679, 1.59, -1.056, -1.868]),
+    ([-0.199, -1.501, -2.19, 0.269, 2.687, 1.797], [0.207, 1.799, -2.436, -2.363, -0.671, -0.402]),
+    # the upper arm neither rises nor falls (shoulder still): it is not held level by the others' corrections
+    ([-0.085, -1.447, -2.033, -1.992, -2.742, 0.127], [0.0, 0.0, -2.213, -0.325, -1.231, -0.4]),
+])  # fmt: skip
+def test_link_clearance_makes_two_passes_over_the_points_moving_down_only(kin, q, qdot):
+    from coupled_ds_ros.control.link_clearance import LinkClearance
+
+    lc = LinkClearance(kin, table_z_m=0.0, clearance_m=0.0, margin_m=1.0)  # every point within 1 m is low
+    q, qdot = np.array(q), np.array(qdot)
+    limited = lc.limit(q, qdot)
+    assert lc.limited_points >= 2
+    np.testing.assert_allclose(limited, _clearance_by_the_docstring(lc, q, qdot), rtol=0.0, atol=1e-6)
 
 
 def test_the_lowest_housing_is_reported_with_its_link(kin):
