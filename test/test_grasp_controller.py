@@ -128,7 +128,8 @@ def test_a_vicon_pose_and_joint_states_give_the_command_of_the_control_objects(m
     assert h.spin_until(lambda: h.targets)
     got_p, got_q = pose_to_arrays(h.targets[-1].pose)
     np.testing.assert_allclose(got_p, p_G, atol=1e-12)
-    assert quat.distance(got_q, q_G) < 1e-9
+    # components, not the angle: 2·acos(|q·q'|) turns a 1e-16 difference of the dot product into ~4e-8 rad
+    assert min(np.abs(got_q - q_G).max(), np.abs(got_q + q_G).max()) < 1e-12
 
     # TCP pose: forward kinematics once per tick at the joint states
     kin = ikp.kinematics_from(_section(values, "ik"), *ikp.configured_urdf(_section(values, "ik")))
