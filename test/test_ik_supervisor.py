@@ -1408,3 +1408,78 @@ def test_the_lowest_housing_is_found_among_all_points_reaching_down_it_is_wrist_
     height, link = lc.lowest(reach_down)
     assert link == "wrist_3_link" and height == h.min()
     assert all(height < hi for hi, name in zip(h, lc.link_names, strict=True) if name != "wrist_3_link")
+
+
+#: a box with its reach and base column out of the way: only the six planes matter
+_BOX_ONLY = Workspace(reach_m=5.0, base_radius_m=0.0)
+
+
+@pytest.mark.parametrize(("p", "face"), [
+    ((-0.95, 0.0, 0.6), "x_min"), ((0.95, 0.0, 0.6), "x_max"), ((0.0, -0.95, 0.6), "y_min"),
+    ((0.0, 0.95, 0.6), "y_max"), ((0.0, 0.0, -0.05), "table"), ((0.0, 0.0, 1.25), "z_max")])
+def test_a_point_50_mm_beyond_a_box_face_is_named_by_that_face(p, face):
+    assert _BOX_ONLY.outside(np.array(p)) == f"50 mm beyond the {face} face"
+
+
+@pytest.mark.parametrize(("p", "normal"), [
+    ((-0.875, 0.0, 0.6), (-1.0, 0.0, 0.0)), ((0.875, 0.0, 0.6), (1.0, 0.0, 0.0)),
+    ((0.0, -0.875, 0.6), (0.0, -1.0, 0.0)), ((0.0, 0.875, 0.6), (0.0, 1.0, 0.0)),
+    ((0.0, 0.0, 0.025), (0.0, 0.0, -1.0)), ((0.0, 0.0, 1.175), (0.0, 0.0, 1.0))])
+def test_halfway_into_a_box_face_margin_half_the_speed_out_through_it_is_kept(p, normal):
+    out, hit = _BOX_ONLY.limit(np.array(p), np.array(normal))  # margin 0.05 m, the point 0.025 m inside
+    np.testing.assert_allclose(out, 0.5 * np.array(normal), rtol=0.0, atol=1e-12)
+    assert hit is True
+
+
+def test_the_reach_face_is_named_and_slows_the_radial_motion_away_from_the_shoulder():
+    ws = Workspace(reach_m=0.5, base_radius_m=0.0)  # shoulder at z = 0.1625 m
+    assert ws.outside(np.array([0.6, 0.0, 0.1625])) == "100 mm beyond the reach face"
+    assert ws.outside(np.array([0.45, 0.0, 0.1625])) is None
+    out, hit = ws.limit(np.array([0.475, 0.0, 0.1625]), np.array([1.0, 0.0, 0.0]))  # 25 mm inside: keep half
+    np.testing.assert_allclose(out, [0.5, 0.0, 0.0], rtol=0.0, atol=1e-12)
+    assert hit is True
+    out, _ = ws.limit(np.array([0.0, 0.3, 0.1625 + 0.4]), np.array([0.0, 0.6, 0.8]))  # on the sphere: radial part 0
+    np.testing.assert_allclose(out, [0.0, 0.0, 0.0], rtol=0.0, atol=1e-12)
+
+
+def test_the_reach_face_has_no_direction_within_1e_9_m_of_the_shoulder():
+    ws = Workspace(reach_m=0.01, base_radius_m=0.0)  # the shoulder point is within the margin of the sphere
+    out, hit = ws.limit(np.array([1e-9, 0.0, 0.1625]), np.array([1.0, 0.0, 0.0]))  # r = 1e-9 exactly: no face
+    np.testing.assert_array_equal(out, [1.0, 0.0, 0.0])
+    assert hit is False
+    out, hit = ws.limit(np.array([2e-9, 0.0, 0.1625]), np.array([1.0, 0.0, 0.0]))  # just past it: slowed
+    assert out[0] == pytest.approx(0.2) and hit is True
+
+
+def test_the_base_column_is_measured_from_the_z_axis_and_named():
+    ws = Workspace()  # base_radius_m 0.1
+    assert ws.outside(np.array([0.0, 0.2, 0.5])) is None
+    assert ws.outside(np.array([0.0, 0.02, 0.5])) == "80 mm beyond the base_column face"
+    assert ws.outside(np.array([0.0, 0.0, 0.5])) == "100 mm beyond the base_column face"  # on the axis itself
+
+
+def test_near_the_base_column_only_the_motion_towards_the_axis_is_slowed():
+    ws = Workspace()  # base_radius_m 0.1, margin 0.05
+    out, hit = ws.limit(np.array([0.0, 0.12, 0.5]), np.array([0.0, -1.0, 0.0]))  # 20 mm out: keep 2/5
+    np.testing.assert_allclose(out, [0.0, -0.4, 0.0], rtol=0.0, atol=1e-12)
+    assert hit is True
+    out, hit = ws.limit(np.array([0.0, 0.12, 0.5]), np.array([0.0, 1.0, 0.0]))
+    np.testing.assert_array_equal(out, [0.0, 1.0, 0.0])
+    assert hit is False
+
+
+def test_on_the_base_axis_the_column_pushes_out_along_plus_x():
+    ws = Workspace()
+    for p in ([0.0, 0.0, 0.5], [0.0, 1e-9, 0.5]):  # within 1e-9 m of the axis: the normal is (-1, 0, 0)
+        out, hit = ws.limit(np.array(p), np.array([-1.0, 0.3, 0.2]))
+        np.testing.assert_allclose(out, [0.0, 0.3, 0.2], rtol=0.0, atol=1e-12)
+        assert hit is True
+        out, hit = ws.limit(np.array(p), np.array([0.0, -1.0, 0.0]))
+        np.testing.assert_array_equal(out, [0.0, -1.0, 0.0])
+        assert hit is False
+
+
+def test_a_zero_base_radius_turns_the_column_off_even_next_to_the_axis():
+    out, hit = Workspace(base_radius_m=0.0).limit(np.array([0.02, 0.0, 0.5]), np.array([-1.0, 0.0, 0.0]))
+    np.testing.assert_array_equal(out, [-1.0, 0.0, 0.0])
+    assert hit is False
