@@ -158,3 +158,88 @@ def test_many_changing_name_lists_do_not_grow_the_cache_without_bound():
     for i in range(100):
         assert m.update(0.0, [f"extra_{i}"], [0.0], 0.0) is None
     assert m.ignored == 100 and len(m._index_cache) <= 33
+
+
+def test_a_jump_of_exactly_the_allowed_amount_is_accepted():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES, max_speed_rad_s=1.0, jump_slack_rad=0.5)
+    m.update(10.0, names, [0.0] * 6, 1.0)
+    assert m.update(10.001, names, [1.0] + [0.0] * 5, 1.5) is None  # 1.0 rad = 1 rad/s × 0.5 s + 0.5 rad
+    assert m.rejected == 0
+
+
+def test_a_second_source_refusal_states_the_stamp_interval_in_ms():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES)  # 2π rad/s: 12.59 rad in 2 s
+    m.update(10.0, names, [0.0] * 6, 1.0)
+    reason = m.update(10.001, names, [20.0] + [0.0] * 5, 3.0)
+    assert reason.kind is JointStateFault.SECOND_SOURCE
+    assert str(reason).startswith("positions jumped 20.000 rad in 2000 ms: a second source")
+
+
+def test_a_stamped_message_after_unstamped_ones_is_judged_on_receipt():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES, max_speed_rad_s=1.0, jump_slack_rad=0.0)
+    m.update(10.0, names, [0.0] * 6, 0.0)
+    # stamped 100 s but received 0.1 s after an unstamped one: at most 0.1 rad, not 100 rad
+    assert m.update(10.1, names, [1.0] + [0.0] * 5, 100.0).kind is JointStateFault.SECOND_SOURCE
+
+
+def test_an_unstamped_message_after_stamped_ones_is_judged_on_receipt():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES, max_speed_rad_s=1.0, jump_slack_rad=0.0)
+    m.update(10.0, names, [0.0] * 6, 5.0)
+    assert m.update(10.5, names, [0.25] + [0.0] * 5, 0.0) is None  # 0.25 rad in 0.5 s of receipt
+
+
+def test_stamps_below_one_second_are_still_stamps():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES, max_speed_rad_s=1.0, jump_slack_rad=0.0)
+    m.update(10.0, names, [0.0] * 6, 0.5)  # a sim clock that started half a second ago
+    assert m.update(10.01, names, [0.25] + [0.0] * 5, 0.875) is None  # 0.25 rad in 0.375 s of stamps
+    np.testing.assert_allclose(m.velocity_rad_s, [0.25 / 0.375, 0, 0, 0, 0, 0])
+
+
+def test_every_repeat_of_a_stamp_is_counted_and_every_accepted_message_once():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES)
+    for i in range(3):
+        m.update(1.0 + i, names, [0.0] * 6, 1.0 + i)
+    assert m.version == 3
+    m.update(4.0, names, [0.0] * 6, 3.0)
+    m.update(5.0, names, [0.0] * 6, 3.0)
+    assert m.repeated == 2 and m.version == 3
+
+
+def test_the_velocity_of_unstamped_messages_is_over_their_receipt_interval():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES)
+    m.update(1.0, names, [0.0] * 6, 0.0)
+    m.update(1.5, names, [0.1] + [0.0] * 5, 0.0)
+    np.testing.assert_allclose(m.velocity_rad_s, [0.2, 0, 0, 0, 0, 0])
+
+
+def test_a_stamp_of_exactly_one_second_is_a_stamp_for_the_velocity():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES)
+    m.update(10.0, names, [0.0] * 6, 1.0)
+    m.update(10.1, names, [0.1] + [0.0] * 5, 1.5)
+    np.testing.assert_allclose(m.velocity_rad_s, [0.2, 0, 0, 0, 0, 0])
+
+
+def test_two_position_sets_at_the_same_instant_leave_the_velocity_alone():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES)
+    m.update(1.0, names, [0.0] * 6, 0.0)
+    m.update(1.5, names, [0.1] + [0.0] * 5, 0.0)
+    m.update(1.5, names, [0.11] + [0.0] * 5, 0.0)  # unstamped, received at the same now_s: no interval
+    np.testing.assert_allclose(m.velocity_rad_s, [0.2, 0, 0, 0, 0, 0])
+    np.testing.assert_allclose(m.q_rad, [0.11, 0, 0, 0, 0, 0])
+
+
+def test_huge_float32_positions_are_checked_in_double_precision():
+    names = list(UR_JOINT_NAMES)
+    m = JointStateMerger(UR_JOINT_NAMES)
+    q = np.full(6, 3e19, dtype=np.float32)  # finite; its square overflows float32 but not float64
+    assert m.update(1.0, names, q, 0.0) is None
+    assert m.complete and m.rejected == 0
