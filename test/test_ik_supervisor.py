@@ -1483,3 +1483,36 @@ def test_a_zero_base_radius_turns_the_column_off_even_next_to_the_axis():
     out, hit = Workspace(base_radius_m=0.0).limit(np.array([0.02, 0.0, 0.5]), np.array([-1.0, 0.0, 0.0]))
     np.testing.assert_array_equal(out, [-1.0, 0.0, 0.0])
     assert hit is False
+
+
+def test_every_rejected_joint_state_is_counted_once(kin):
+    sup = Arm(kin).sup
+    names = list(UR_JOINT_NAMES)
+    for _ in range(3):
+        assert sup.on_joint_state(T0, [*names, names[0]], [*Q0.tolist(), 0.0], T0) is not None  # duplicate
+    assert sup.rejected["joint_states"] == 3
+
+
+def test_resume_ends_the_stop_and_forgets_the_target_twist(kin):
+    sup = Arm(kin).sup
+    assert sup.on_target_twist(T0, [0.0, 0.3, 0.0], [0.0, 0.0, 0.4]) is None
+    assert sup.grasp_gate(T0)["target_speed_m_s_rad_s"] == pytest.approx((0.3, 0.4))
+    sup.begin_stop()
+    assert sup.stopping is True
+    sup.resume()
+    assert sup.stopping is False
+    gate = sup.grasp_gate(T0)
+    assert gate["target_speed_m_s_rad_s"] == (0.0, 0.0)
+    assert gate["target_at_rest"] is True  # no target twist since: at rest
+
+
+def test_in_position_mode_a_hold_commands_the_measured_position(kin):
+    arm = Arm(kin, resume_after_s=0.0, follow_timeout_s=0.2, hold_s=0.3, command_interface="position")
+    arm.run_until(lambda h: np.abs(h[1] - Q0).max() > 0.01)
+    arm.frozen = True
+    _, cmd, state, reason = arm.run_until(lambda h: h[2] is State.HOLD)
+    assert "does not follow" in reason
+    np.testing.assert_array_equal(cmd, arm.q)  # restarted from where the arm is, not where it was sent
+    _, cmd, state, _ = arm.cycle()
+    assert state is State.HOLD
+    np.testing.assert_array_equal(cmd, arm.q)
