@@ -604,3 +604,13 @@ def test_the_window_drops_a_sample_exactly_one_window_older_than_the_next(defaul
     c.on_target(8.25, "base_link", P_S, Q_G)
     c.on_target(8.5, "base_link", P_S + np.array([0.125, 0.0, 0.0]), Q_G)  # 8.0 s is one window before 8.25 s
     assert c.target_window_speed_m_s() == (0.5, 0.25)  # 125 mm from 8.25 s to 8.5 s
+
+
+def test_the_window_speed_is_recomputed_for_every_new_sample_whatever_the_last_speed_was(default_ds):
+    c = DsController(default_ds, DsConfig(standoff_hold_s=0.1))  # a 0.1 s window, filling at 0.05 s
+    p0, p1 = np.array([0.5, 0.0, 0.25]), np.array([0.6875, 0.0, 0.25])  # 0.1875 m apart, exactly
+    assert c.on_target(1.0, "base_link", p0, Q_G) is None
+    assert c.on_target(1.0625, "base_link", p1, Q_G) is None
+    assert c.target_window_speed_m_s() == (3.0, 0.0625)  # 0.1875 m in 0.0625 s, after two samples
+    assert c.on_target(1.125, "base_link", p1, Q_G) is None
+    assert c.target_window_speed_m_s() == (1.5, 0.125)  # 0.1875 m in 0.125 s, after three

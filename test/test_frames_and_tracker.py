@@ -744,3 +744,13 @@ def test_the_twist_estimator_takes_a_pose_given_as_numeric_text():
     assert est.update(0.0, ["0.5", "0", "0.25"], ["1", "0", "0", "0"])
     assert est.update(0.125, ["0.625", "0", "0.25"], ["1", "0", "0", "0"])  # 1 m/s along x
     assert est.linear[0] > 0.0 and est.linear[1] == 0.0 and not est.angular.any()
+
+
+def test_a_unit_quaternion_whose_self_dot_rounds_above_one_is_consistent_with_itself():
+    q = np.array([0.9987502603949663, 0.029987501562406996, 0.03998333541654267, 0.0])  # q @ q = 1 + 2^-52
+    assert float(q @ q) > 1.0
+    gate = OutlierGate()
+    p = np.array([0.5, 0.0, 0.2])
+    assert gate.check(0.0, p, q) is GateDecision.ACCEPTED
+    assert gate.would_accept(0.001, p, q) is True
+    assert gate.check(0.001, p, q) is GateDecision.ACCEPTED
