@@ -1516,3 +1516,18 @@ def test_in_position_mode_a_hold_commands_the_measured_position(kin):
     _, cmd, state, _ = arm.cycle()
     assert state is State.HOLD
     np.testing.assert_array_equal(cmd, arm.q)
+
+
+def test_link_heights_are_above_the_base_frame_table_when_the_urdf_mounts_the_arm_on_a_pedestal(kin, tmp_path):
+    from coupled_ds_ros.control.link_clearance import LinkClearance
+    from coupled_ds_ros.paths import urdf_file
+
+    text = urdf_file("ur5e.urdf").read_text(encoding="utf-8")
+    pedestal = ('<link name="world"/><joint name="pedestal" type="fixed"><parent link="world"/>'
+                '<child link="base_link"/><origin xyz="0 0 0.5" rpy="0 0 0"/></joint>')
+    urdf = tmp_path / "ur5e_on_a_pedestal.urdf"
+    urdf.write_text(text.replace('<link name="base_link"/>', '<link name="base_link"/>' + pedestal, 1))
+    mounted = ArmKinematics.from_file(urdf)
+    # the table plane is in the base frame: a pedestal in the URDF moves no link relative to it
+    np.testing.assert_allclose(LinkClearance(mounted).heights_m(Q_FOLDED), LinkClearance(kin).heights_m(Q_FOLDED),
+                               rtol=0.0, atol=1e-12)
