@@ -21,7 +21,6 @@ from std_msgs.msg import Float64MultiArray
 
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
 from coupled_ds_ros.control.grasp_symmetry import SymmetricGrasp, symmetry_axis
-from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.frames import RigidTransform, compose_grasp_pose
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES, ArmKinematics, DlsIkController
 from coupled_ds_ros.ros import ik_params as ikp
