@@ -155,9 +155,7 @@ class DsNode(ManagedNode):
     def _cleanup(self) -> None:
         if self.markers is not None:
             self.markers.stop()
-        if self.sources is not None:
-            self.sources.destroy()
-        self.markers = self.sources = None  # the controller stays: its last state is still read
+        self.markers = None  # the controller stays: its last state is still read
 
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

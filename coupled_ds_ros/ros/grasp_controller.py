@@ -291,9 +291,6 @@ class GraspController(ManagedNode):
         """Release the gripper (its connection, its worker thread)."""
         if self.loop is not None:
             self.loop.shutdown()
-        if self.sources is not None:
-            self.sources.destroy()
-        self.sources = None
 
 
 def main(args: list[str] | None = None) -> int:

@@ -123,9 +123,7 @@ class IkNode(ManagedNode):
         """Release the gripper (its connection, its worker thread)."""
         if self.supervisor is not None:
             self.supervisor.shutdown()
-        if self.sources is not None:
-            self.sources.destroy()
-        self.sources = None  # the supervisor stays: its last state is still read (tests, grasp_sim)
+        # (the supervisor stays: its last state is still read, by tests and grasp_sim)
 
     # ----------------------------------------------------------------------------- helpers
 

@@ -81,7 +81,8 @@ class ManagedNode(LifecycleNode):
         """Stop the timer after a ramped stop; the node then holds."""
 
     def _cleanup(self) -> None:
-        """Release what :meth:`_configure` made beyond ROS entities (connections, threads)."""
+        """Release what :meth:`_configure` made beyond ROS entities (connections, threads); the graph guard
+        (``self.sources``) is destroyed after it."""
 
     # ------------------------------------------------------------------------------- driving it
 
@@ -185,6 +186,9 @@ class ManagedNode(LifecycleNode):
         self.configured = False
         try:
             self._cleanup()
+            if (guard := getattr(self, "sources", None)) is not None:  # every node's graph guard (its timers)
+                guard.destroy()
+                self.sources = None
         finally:
             for kind in _ENTITY_KINDS:
                 before = self._owned_before.get(kind, set())

@@ -111,11 +111,6 @@ class TargetNode(ManagedNode):
             self._publish_zero_twist()
         self.status.set(self.monitor.state.value, "inactive: publishing no target")
 
-    def _cleanup(self) -> None:
-        if self.sources is not None:
-            self.sources.destroy()
-        self.sources = None
-
     @property
     def tracker(self):
         return self.monitor.tracker
