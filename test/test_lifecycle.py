@@ -70,8 +70,10 @@ def test_ik_node_configure_activate_deactivate_cleanup_as_ros2_lifecycle_set_dri
     h.spin_for(0.3)
     stop = [np.abs(np.array(c)).max() for _, c in h.commands[n_before:]]
     assert stop and stop[-1] == 0.0, "deactivate ends on zeros"
-    moving = [s for s in stop if s > 0.0]
-    assert len(moving) >= 2 and moving == sorted(moving, reverse=True), f"a ramp, not a step to zero: {stop}"
+    # The commands sent while the request was in flight still accelerate (slowly: ACCEL): the stop starts at
+    # the peak, and from there each command is slower than the one before until the zeros.
+    ramp = [s for s in stop[int(np.argmax(stop)) :] if s > 0.0]
+    assert len(ramp) >= 3 and ramp == sorted(ramp, reverse=True), f"a ramp, not a step to zero: {stop}"
     n_stopped = len(h.commands)
     h.spin_for(1.0)  # the twist keeps coming: the inactive node holds
     assert len(h.commands) == n_stopped

@@ -72,6 +72,11 @@ def _spin_until(ex: SingleThreadedExecutor, done: Callable[[], bool], procs: dic
     return done()
 
 
+def _state_changes(log: Path, last: int = 15) -> list[str]:
+    """The last state changes a launch log holds ("A → B: reason" lines), for a failure message."""
+    return [line[-160:] for line in log.read_text().splitlines() if " → " in line][-last:]
+
+
 def _interrupt_twice(proc: subprocess.Popen) -> None:
     """What a terminal's Ctrl-C does to `ros2 launch`, plus an impatient second one."""
     os.killpg(proc.pid, signal.SIGINT)
@@ -329,22 +334,33 @@ def _sims_use_absolute_names() -> bool:
                           "/forward_velocity_controller/commands, ...): under two namespaces the ik_nodes get no "
                           "joint states")  # fmt: skip
 def test_two_namespaced_robots_grasp_side_by_side_in_one_graph(ros_context, tmp_path):
+    """robot1 runs the three separate nodes on a still bottle, robot2 the composed grasp_controller on a
+    carried one, each under its namespace in one graph: both grasp, and every node is listed under its robot.
+
+    Why one of each: one simulated stack of separate nodes takes about 1.2 cores at the shipped 500 Hz (ps,
+    idle 2-core machine: ik_node 0.37, ds_node 0.33, target_node 0.21, ur5e_sim 0.21, fake_vicon 0.08), the
+    composed one about 0.85; two separate stacks ask more than a 2-core machine has, and a loop starved that
+    far hovers in and out of the grasp tolerance (measured: minutes without a 0.3 s dwell). Both launch
+    variants are namespaced here, each with its own remappings.
+    """
     from coupled_ds_ros.ros.status import status_qos
 
+    robots = {"robot1": ("static", "ik_node", ()), "robot2": ("carried", "grasp_controller", ("composed:=true",))}
     probe = Node("two_robot_probe", context=ros_context)
-    status: dict[str, list[str]] = {"robot1": [], "robot2": []}
-    for ns, got in status.items():
-        probe.create_subscription(String, f"/{ns}/ik_node/status", lambda m, got=got: got.append(m.data),
-                                  status_qos())
+    status: dict[str, list[str]] = {ns: [] for ns in robots}
+    for ns, (_, controller, _) in robots.items():
+        probe.create_subscription(String, f"/{ns}/{controller}/status",
+                                  lambda m, got=status[ns]: got.append(m.data), status_qos())  # fmt: skip
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(probe)
     procs, logs = {}, {}
-    for ns, scenario in (("robot1", "static"), ("robot2", "carried")):
-        procs[ns], logs[ns] = _launch(tmp_path, ns, "sim:=true", f"namespace:={ns}", f"scenario:={scenario}")
+    for ns, (scenario, _, extra) in robots.items():
+        procs[ns], logs[ns] = _launch(tmp_path, ns, "sim:=true", f"namespace:={ns}", f"scenario:={scenario}", *extra)
     try:
         both = _spin_until(ex, lambda: all("GRASPED" in s for s in status.values()), procs, logs)
-        assert both, {ns: s[-1:] for ns, s in status.items()}
-        expected = {f"/{ns}/{exe}" for ns in status for exe in LAUNCHED}
+        assert both, {ns: _state_changes(logs[ns]) for ns in status if "GRASPED" not in status[ns]}
+        expected = {f"/{ns}/{exe}" for ns in ("robot1",) for exe in LAUNCHED}
+        expected |= {f"/robot2/{exe}" for exe in ("grasp_controller", "fake_vicon", "ur5e_sim")}
         end = time.monotonic() + DEADLINE_S
         names: list[str] = []
         while time.monotonic() < end:  # a --no-daemon listing sees what its discovery found so far
