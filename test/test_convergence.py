@@ -1,6 +1,8 @@
 """ConvergenceMonitor: the close fires after the dwell within tolerance, exactly once until re-armed;
 flicker, non-finite errors and time going back restart the dwell."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -109,3 +111,19 @@ def test_errors_exactly_at_the_tolerances_are_within():
     assert m.update_errors(0.0, 0.01, 0.1) is True
     m = ConvergenceMonitor(position_tolerance_m=0.01, orientation_tolerance_rad=0.1, dwell_s=0.0)
     assert m.update_errors(0.0, 0.0100001, 0.0) is False and m.update_errors(0.0, 0.0, 0.1000001) is False
+
+
+@pytest.mark.parametrize("name, args", [
+    ("position_tolerance_m", (-0.01, 0.1, 0.1)),
+    ("orientation_tolerance_rad", (0.01, float("inf"), 0.1)),
+    ("dwell_s", (0.01, 0.1, float("nan"))),
+])
+def test_an_invalid_setting_is_refused_with_its_own_parameter_name(name, args):
+    with pytest.raises(ValueError, match=rf"^{name} must be finite and ≥ 0, got "):
+        ConvergenceMonitor(*args)
+
+
+def test_a_new_monitor_has_not_fired_and_reports_infinite_errors_before_the_first_update():
+    m = monitor()
+    assert m.fired is False
+    assert m.position_error_m == math.inf and m.orientation_error_rad == math.inf

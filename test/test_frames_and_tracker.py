@@ -754,3 +754,36 @@ def test_a_unit_quaternion_whose_self_dot_rounds_above_one_is_consistent_with_it
     assert gate.check(0.0, p, q) is GateDecision.ACCEPTED
     assert gate.would_accept(0.001, p, q) is True
     assert gate.check(0.001, p, q) is GateDecision.ACCEPTED
+
+
+def test_validate_pose_refuses_a_quaternion_of_norm_one_and_a_half_with_the_default_tolerance():
+    assert validate_pose(P_OK, [1.5, 0.0, 0.0, 0.0]).reason is DropReason.NON_UNIT_QUATERNION
+
+
+def test_validate_pose_returns_float_positions_for_integer_input():
+    check = validate_pose([1, 2, 3], [1, 0, 0, 0])
+    assert check.ok and check.p.dtype == np.float64 and check.q.dtype == np.float64
+    np.testing.assert_array_equal(check.p, [1.0, 2.0, 3.0])
+
+
+def test_validate_pose_takes_the_norm_of_a_huge_integer_quaternion_in_floats_not_wrapping_to_zero():
+    """2**32 squared is 2**64: an int64 dot product would wrap to 0 and call it a zero quaternion."""
+    assert validate_pose(P_OK, [2**32, 0, 0, 0]).reason is DropReason.NON_UNIT_QUATERNION
+
+
+def test_validate_pose_compares_with_the_occlusion_position_rounded_to_floats_like_the_sample():
+    """A Python int too large for int64 is rounded to the float the sample holds, not compared exactly."""
+    occ = (2**64 + 1, 0, 0)
+    assert validate_pose([2.0**64, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], occluded_position=occ).reason \
+        is DropReason.OCCLUDED
+
+
+def test_validate_pose_a_quaternion_of_norm_exactly_the_zero_threshold_is_not_a_zero_quaternion():
+    """‖q‖ < 1e-6 is zero; sqrt(1e-6²) is exactly 1e-6, so this one is only too short."""
+    assert validate_pose(P_OK, [1e-6, 0.0, 0.0, 0.0]).reason is DropReason.NON_UNIT_QUATERNION
+
+
+def test_validate_pose_a_norm_error_exactly_the_tolerance_is_normalised_not_dropped():
+    check = validate_pose(P_OK, [1.5, 0.0, 0.0, 0.0], unit_tolerance=0.5)  # |1.5 − 1| = 0.5 exactly
+    assert check.ok
+    np.testing.assert_array_equal(check.q, [1.0, 0.0, 0.0, 0.0])

@@ -335,3 +335,22 @@ def test_shutdown_does_not_wait_for_a_hung_command_and_drops_a_queued_one():
     assert done.wait(5.0)  # shutdown returned while the close still hangs
     release.set()
     assert not opened.wait(0.5)  # the queued open was cancelled
+
+
+def test_async_gripper_runs_blocking_commands_on_a_thread_named_after_the_backend():
+    import threading
+
+    class Named:
+        name, blocking = "urcap", True
+
+        def close(self):
+            return GripperResult(True, threading.current_thread().name)
+
+        def open(self):
+            return self.close()
+
+    g = AsyncGripper(Named())
+    g.request_close()
+    result = g.wait(5.0)
+    assert result is not None and result.message.startswith("gripper-urcap_")  # ThreadPoolExecutor appends _<n>
+    g.shutdown()
