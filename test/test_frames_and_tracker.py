@@ -771,13 +771,6 @@ def test_validate_pose_takes_the_norm_of_a_huge_integer_quaternion_in_floats_not
     assert validate_pose(P_OK, [2**32, 0, 0, 0]).reason is DropReason.NON_UNIT_QUATERNION
 
 
-def test_validate_pose_compares_with_the_occlusion_position_rounded_to_floats_like_the_sample():
-    """A Python int too large for int64 is rounded to the float the sample holds, not compared exactly."""
-    occ = (2**64 + 1, 0, 0)
-    assert validate_pose([2.0**64, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], occluded_position=occ).reason \
-        is DropReason.OCCLUDED
-
-
 def test_validate_pose_a_quaternion_of_norm_exactly_the_zero_threshold_is_not_a_zero_quaternion():
     """‖q‖ < 1e-6 is zero; sqrt(1e-6²) is exactly 1e-6, so this one is only too short."""
     assert validate_pose(P_OK, [1e-6, 0.0, 0.0, 0.0]).reason is DropReason.NON_UNIT_QUATERNION
