@@ -24,7 +24,9 @@ Per :meth:`IkSupervisor.step`:
    arm moves with it: when the robot resumes, the command it finds is at most ``a_max·dt``.
 4. **Grasp**: close once when the TCP stayed within tolerance of a fresh grasp pose for the dwell while
    the target is at rest; a grasp pose outside the workspace is TARGET_OUT_OF_WORKSPACE (stop).
-5. **Motion**: the twist's linear part limited by the workspace guard, then damped least squares
+5. **Motion**: near a target at rest, the twist's linear speed bounded by what this loop's delay lets it
+   correct without overshoot (:mod:`~coupled_ds_ros.control.approach_limit`); its linear part limited by
+   the workspace guard, then damped least squares
    (:class:`~coupled_ds_ros.core.kinematics.DlsIkController`: speed and acceleration limits, one factor each).
 
 **Stops.** Every stop ramps the joint velocity down with one factor within the acceleration limit, or
@@ -68,6 +70,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from coupled_ds_ros.control.approach_limit import ApproachLimit
 from coupled_ds_ros.control.config import FromValues
 from coupled_ds_ros.control.convergence import ConvergenceMonitor
 from coupled_ds_ros.control.follow_monitor import FollowMonitor
@@ -185,6 +188,8 @@ class IkSupervisor:
         self._measured_version = -1
         self._twist: np.ndarray | None = None
         self._twist_rx_s: float | None = None
+        self._twist_stamp_s = 0.0  # when the DS computed the held twist (s; its stamp, or receipt if unstamped)
+        self.approach = ApproachLimit()  # near a still target, no faster than this loop can correct
         self._twist_seen = False
         self._target: tuple[np.ndarray, np.ndarray] | None = None
         self._gate_target: tuple[np.ndarray, np.ndarray] | None = None  # what the close gate judges (_smoothed)
@@ -276,6 +281,7 @@ class IkSupervisor:
             self._clean_since_s = None
             return reason
         self._twist, self._twist_rx_s = twist, now_s
+        self._twist_stamp_s = stamp_s if stamp_s > 0.0 else now_s
         self._twist_seen = True
         return None
 
@@ -359,6 +365,7 @@ class IkSupervisor:
         elapsed = period if self._prev_step_s is None else now_s - self._prev_step_s
         self._dt_s = min(max(elapsed, 0.0), gap)
         self._prev_step_s = now_s
+        self.approach.on_tick(elapsed)
         measured = self.joints.velocity_rad_s
         if (elapsed > gap and self.joints.complete and self.joints.fresh(now_s, self.config.command_timeout_s)
                 and math.isfinite(float(measured @ measured))):  # else the stored command is all there is
@@ -501,7 +508,11 @@ class IkSupervisor:
         if now_s - self._clean_since_s < c.resume_after_s:
             return State.STALE_INPUT, f"inputs good for less than {c.resume_after_s} s", self._ramp_down()
 
-        qdot = self._move(q, self._twist)
+        twist, self.approach.limited = self._twist, False
+        if target_fresh and self._target_at_rest(now_s):  # the last centimetres: module approach_limit
+            distance = float(np.linalg.norm(self.ee_pose[0] - self._target[0]))
+            twist = self.approach.limit(twist, distance, now_s - self._twist_stamp_s)
+        qdot = self._move(q, twist)
         if self.controller.info.rejected:
             return State.FAULT, f"IK step rejected: {self.controller.info.rejected}", None
         state = State.CONVERGED if self.monitor.within else State.TRACKING
