@@ -84,8 +84,10 @@ def test_bad_settings_are_refused_naming_the_setting_and_its_value(kwargs, messa
         ApproachLimit(**kwargs)
 
 
-def test_the_default_gain_bound_is_one_half():
-    assert ApproachLimit().max_loop_gain == MAX_LOOP_GAIN == 0.5
+def test_the_defaults_are_the_documented_ones_gain_one_half_memory_one_second_intervals_capped_at_half_a_second():
+    limit = ApproachLimit()
+    assert (limit.max_loop_gain, limit.hold_s) == (MAX_LOOP_GAIN, HOLD_S) == (0.5, 1.0)  # docs/design.md §2.11
+    assert MAX_INTERVAL_S == 0.5
 
 
 # ------------------------------------------------------------------- the supervisor ticking late
