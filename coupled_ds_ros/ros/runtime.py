@@ -91,6 +91,7 @@ def spin_until_shutdown(node_factory: Callable[..., Node], args: list[str] | Non
     from rclpy.signals import SignalHandlerOptions
 
     from coupled_ds_ros.ros.realtime import make_executor, prepare_process_from_env, spin_timeout_s
+    from coupled_ds_ros.ros.transport import apply_loop_transport
 
     argv = list(args) if args is not None else list(sys.argv)
     if _help_requested(argv):
@@ -112,11 +113,13 @@ def spin_until_shutdown(node_factory: Callable[..., Node], args: list[str] | Non
     code = 0
     try:
         try:
+            transport = apply_loop_transport()  # before the first participant: Fast DDS reads it then
             rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
             # After rclpy.init, which puts back the default handlers.
             signal.signal(signal.SIGTERM, _on_signal)
             signal.signal(signal.SIGINT, _on_signal)
             node = node_factory()
+            node.get_logger().info(transport)
             spinning = True  # the node exists: from now on a signal only sets the flag
             prepare_process_from_env(node.get_logger())  # gc.freeze, optional SCHED_FIFO / CPU affinity
             executor = make_executor()  # EventsExecutor where rclpy has it: it holds the loop rates here

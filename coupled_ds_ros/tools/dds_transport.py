@@ -22,24 +22,25 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from coupled_ds_ros.paths import config_file
+from coupled_ds_ros.ros.transport import CHOICE_ENV, PROFILE_ENV, RANGE_ENV, UDP_LOOPBACK_PROFILE
 
 #: the transports a run of the fault suite or a benchmark can ask for
 TRANSPORTS = ("localhost", "udp-loopback")
-PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
-RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
-UDP_LOOPBACK_PROFILE = "fastdds_udp_loopback.xml"
 
 
 def transport_env(transport: str, env: Mapping[str, str] | None = None) -> dict[str, str]:
     """A copy of ``env`` (default ``os.environ``) for ``transport`` (one of :data:`TRANSPORTS`).
 
-    ``localhost``: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and no Fast DDS profile file.
-    ``udp-loopback``: ``SYSTEM_DEFAULT`` and ``FASTRTPS_DEFAULT_PROFILES_FILE`` = the shipped loopback profile.
+    ``localhost``: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and no Fast DDS profile file, with shared
+    memory (``COUPLED_DS_DDS_TRANSPORT=system``: the loop's processes keep it, :mod:`coupled_ds_ros.ros.transport`).
+    ``udp-loopback``: ``SYSTEM_DEFAULT`` and ``FASTRTPS_DEFAULT_PROFILES_FILE`` = the shipped loopback profile
+    (what the loop's processes choose themselves under LOCALHOST).
     """
     out = dict(os.environ if env is None else env)
     if transport == "localhost":
         out[RANGE_ENV] = "LOCALHOST"
         out.pop(PROFILE_ENV, None)
+        out[CHOICE_ENV] = "system"
         return out
     if transport == "udp-loopback":
         profile = config_file(UDP_LOOPBACK_PROFILE)
