@@ -86,6 +86,7 @@ def test_bad_settings_are_refused_naming_the_setting_and_its_value(kwargs, messa
 
 def test_the_defaults_are_the_documented_ones_gain_one_half_memory_one_second_intervals_capped_at_half_a_second():
     limit = ApproachLimit()
+    assert limit.limited is False  # nothing slowed yet
     assert (limit.max_loop_gain, limit.hold_s) == (MAX_LOOP_GAIN, HOLD_S) == (0.5, 1.0)  # docs/design.md §2.11
     assert MAX_INTERVAL_S == 0.5
 
@@ -144,3 +145,28 @@ def test_without_the_bound_the_same_late_loop_overshoots_and_never_closes(kin):
 def test_a_moving_target_is_followed_unbounded_the_feedforward_must_keep_up(kin):
     _, states, bounded = _settle(kin, MAX_LOOP_GAIN, seconds=1.0, target_speed_m_s=0.2)
     assert State.TRACKING in states and not any(bounded)
+
+
+def test_the_memory_decays_over_hold_s_seconds_whatever_hold_s_is():
+    limit = ApproachLimit(hold_s=2.0)
+    limit.on_tick(0.2)
+    for _ in range(500):  # 1 s of 2 ms ticks: half the time constant
+        limit.on_tick(0.002)
+    assert limit.interval_s == pytest.approx(0.2 * math.exp(-0.5), rel=1e-9)
+
+
+def test_an_integer_twist_is_scaled_in_floats():
+    limit = ApproachLimit()
+    limit.on_tick(0.005)
+    out = limit.limit(np.array([1, 0, 0, 0, 0, 2]), 0.01, 0.0)  # 1 m/s against a bound of 0.5 m/s
+    np.testing.assert_allclose(out, [0.5, 0.0, 0.0, 0.0, 0.0, 2.0])
+
+
+def test_the_twist_age_is_counted_from_its_stamp_and_an_unstamped_twist_from_its_receipt(kin):
+    stamped = Arm(kin, resume_after_s=0.0).sup
+    assert stamped.twist_age_s(1.0) == math.inf  # no twist yet
+    assert stamped.on_twist(1.0, FRAME, 0.75, np.zeros(3), np.zeros(3)) is None  # a clock that starts near 0
+    assert stamped.twist_age_s(1.1) == pytest.approx(0.35)
+    unstamped = Arm(kin, resume_after_s=0.0, allow_unstamped_twist=True).sup
+    assert unstamped.on_twist(T0, FRAME, 0.0, np.zeros(3), np.zeros(3)) is None
+    assert unstamped.twist_age_s(T0 + 0.01) == pytest.approx(0.01)

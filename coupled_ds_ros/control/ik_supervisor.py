@@ -334,6 +334,10 @@ class IkSupervisor:
         return {"joint_states": self.joints.age_s(now_s), "twist": age(self._twist_rx_s),
                 "target": age(self._target_rx_s)}
 
+    def twist_age_s(self, now_s: float) -> float:
+        """Seconds since the DS computed the held twist (its stamp; its receipt if unstamped), inf if none."""
+        return math.inf if self._twist_rx_s is None else now_s - self._twist_stamp_s
+
     @property
     def last_step_s(self) -> float:
         """The time of the last :meth:`step` (s, the caller's clock; 0 before the first)."""
@@ -511,7 +515,7 @@ class IkSupervisor:
         twist, self.approach.limited = self._twist, False
         if target_fresh and self._target_at_rest(now_s):  # the last centimetres: module approach_limit
             distance = float(np.linalg.norm(self.ee_pose[0] - self._target[0]))
-            twist = self.approach.limit(twist, distance, now_s - self._twist_stamp_s)
+            twist = self.approach.limit(twist, distance, self.twist_age_s(now_s))
         qdot = self._move(q, twist)
         if self.controller.info.rejected:
             return State.FAULT, f"IK step rejected: {self.controller.info.rejected}", None
