@@ -62,6 +62,16 @@
     target.reacquire_samples: 10
     # target twist estimate: cutoff of each of its two first-order low-pass stages [Hz]
     target.twist_cutoff_hz: 5.0
+    # a target whose last rest_window_s of poses stay within rest_radius_m / rest_radius_rad of their mean and do not drift (rest_drift_m / rest_drift_rad between the window's halves) is at rest: the mean is handed on, held until it moves more than the drift, with a zero twist, so the arm does not chase Vicon noise or marker flicker (control/rest_hold); a creep slower than 2.4 cm/s is followed in steps; 0 turns it off [s]
+    target.rest_window_s: 0.5
+    # rest hold: largest distance of a pose from the window mean (a real move leaves this ball and is followed at once) [m]
+    target.rest_radius_m: 0.01
+    # rest hold: largest distance between the means of the window's older and newer halves to become held (3x to stay held), and the deadband of the held position [m]
+    target.rest_drift_m: 0.002
+    # rest hold: largest rotation of a pose from the window mean [rad]
+    target.rest_radius_rad: 0.05
+    # rest hold: largest rotation between the half-window means to become held (3x to stay held), and the deadband of the held orientation [rad]
+    target.rest_drift_rad: 0.01
     # minimum interval between repeated warnings [s]
     target.log_throttle_s: 1.0
     # fitted model (.npz); empty: fit demonstration_path at start-up

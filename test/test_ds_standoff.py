@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from coupled_ds_ros.control.ds_controller import DsConfig, DsController
+from coupled_ds_ros.control.rest_hold import RestHoldConfig
 from coupled_ds_ros.control.target_tracker import TargetTracker, TrackerConfig
 from coupled_ds_ros.core import quaternion as quat
 
@@ -82,7 +83,8 @@ def test_standoff_is_released_under_two_millimetres_of_noise_at_200_hz(default_d
     """grasp_sim's noisy scenario (2 mm per axis, 200 Hz): the window's end samples alone read a still bottle
     as moving faster than 0.03 m/s in about 2 % of the frames; the quarter means do not, so it lets go."""
     ctrl = DsController(default_ds, DsConfig())
-    tracker, rng = TargetTracker(TrackerConfig()), np.random.default_rng(11)
+    # the rest hold off (rest_window_s = 0): this is about the DS's own estimate from raw, noisy poses
+    tracker, rng = TargetTracker(TrackerConfig(rest=RestHoldConfig(window_s=0.0))), np.random.default_rng(11)
     t0, dt_ds, end_sample_fast, frames = 100.0, 0.001, 0, 0
     trace = []
     ends: list[np.ndarray] = []

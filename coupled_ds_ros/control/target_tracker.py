@@ -47,6 +47,7 @@ from coupled_ds_ros.control.grasp_symmetry import (
     SymmetricGrasp,
     symmetry_axis,
 )
+from coupled_ds_ros.control.rest_hold import RestHold, RestHoldConfig
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.frames import ArrayLike, RigidTransform, compose_grasp_pose
 
@@ -395,7 +396,8 @@ class TrackerConfig:
     ``()`` or zeros: not symmetric, the grasp follows the full measured orientation) and
     ``symmetry_hysteresis_rad`` how far the approach may lag the wanted direction, ``symmetry_approach_offset_m``
     the signed distance of the approach line from the base z-axis (0: radial)
-    (:mod:`coupled_ds_ros.control.grasp_symmetry`).
+    (:mod:`coupled_ds_ros.control.grasp_symmetry`). ``rest``: the hold of a target at rest at its recent
+    mean (:mod:`coupled_ds_ros.control.rest_hold`; ``window_s = 0``: off).
     """
 
     T_bW: RigidTransform = field(default_factory=RigidTransform.identity)
@@ -415,6 +417,7 @@ class TrackerConfig:
     symmetry_axis_obj: tuple[float, ...] = (0.0, 0.0, 1.0)
     symmetry_hysteresis_rad: float = DEFAULT_HYSTERESIS_RAD
     symmetry_approach_offset_m: float = UR5E_APPROACH_OFFSET_M
+    rest: RestHoldConfig = field(default_factory=RestHoldConfig)
 
     def problem(self) -> str | None:
         """Why this configuration cannot be used (for a parameter callback), or None."""
@@ -433,12 +436,13 @@ class TrackerConfig:
         occ = np.asarray(self.occluded_position_m, dtype=float)
         if occ.shape != (3,) or not np.all(np.isfinite(occ)):
             return f"occluded_position_m must be 3 finite values [x, y, z] in m, got {self.occluded_position_m}"
-        return None
+        return self.rest.problem()
 
 
 class TrackResult(NamedTuple):
     """One processed sample: ``reason`` is None when accepted; then the grasp pose ``T_bG`` (m, wxyz)
-    and its twist (m/s, world-frame rad/s), all in the base frame b."""
+    and its twist (m/s, world-frame rad/s), all in the base frame b; ``held``: the pose is the mean of a
+    target at rest and the twist zero (:mod:`coupled_ds_ros.control.rest_hold`)."""
 
     reason: DropReason | None
     reacquired: bool = False
@@ -446,6 +450,7 @@ class TrackResult(NamedTuple):
     q_grasp_base: np.ndarray | None = None
     v_grasp_base: np.ndarray | None = None
     omega_grasp_base: np.ndarray | None = None
+    held: bool = False
 
     @property
     def accepted(self) -> bool:
@@ -464,8 +469,10 @@ class TargetTracker:
     object pose in W at the **receipt time**; compose ``T_bG = T_bW T_WO T_OG`` (for a symmetric object,
     ``symmetry_axis_obj``, with ``T_OG`` turned about the object's axis to the approach that suits the arm:
     :class:`~coupled_ds_ros.control.grasp_symmetry.SymmetricGrasp`); :class:`TwistEstimator`
-    on ``T_bG`` at the **stamp** (the twist is the grasp frame's, lever arm of the offset included). A
-    re-acquisition restarts the estimator so the jump itself never shows up as a velocity.
+    on ``T_bG`` at the **stamp** (the twist is the grasp frame's, lever arm of the offset included);
+    :class:`~coupled_ds_ros.control.rest_hold.RestHold`, which hands on the recent mean and a zero twist
+    while the target is at rest (so the arm does not chase Vicon flicker). A re-acquisition restarts the
+    estimator and the hold, so the jump itself never shows up as a velocity.
     ``dropped`` counts drops by reason; :attr:`last_accepted_s` is the receipt time of the last accepted
     sample (for freshness on the node's clock).
     """
@@ -488,6 +495,7 @@ class TargetTracker:
             c.reacquire_samples,
         )
         self.estimator = TwistEstimator(c.twist_cutoff_hz, c.reset_gap_s)
+        self.rest = RestHold(c.rest)
         self._occluded_p = np.asarray(c.occluded_position_m, dtype=float)
         self._last_stamp_s: float | None = None  # stamp of the last accepted sample
         self._track_stamp_s: float | None = None  # stamp of the last rejected (candidate-track) sample
@@ -507,6 +515,7 @@ class TargetTracker:
         """Forget the history (e.g. after the input went stale): next valid sample is accepted."""
         self.gate.reset()
         self.estimator.reset()
+        self.rest.reset()
         if self.symmetry is not None:
             self.symmetry.reset()
         self._last_stamp_s = None
@@ -562,6 +571,7 @@ class TargetTracker:
         if reacquired:
             self.reacquired_count += 1
             self.estimator.reset()
+            self.rest.reset()
             if self.symmetry is not None:
                 self.symmetry.reset()
         if self.symmetry is None:
@@ -569,6 +579,9 @@ class TargetTracker:
         else:  # the grasp chosen about the object's axis (grasp_symmetry): T_bO first, then the family member
             p_bO, q_bO = compose_grasp_pose(self.config.T_bW, check.p, check.q, _IDENTITY_T)
             p_bG, q_bG = self.symmetry.choose(p_bO, q_bO)
-        self.estimator.update(stamp, p_bG, q_bG)
+        self.estimator.update(stamp, p_bG, q_bG)  # on every sample: its state is current when motion starts
         self.accepted_count += 1
+        out = self.rest.update(stamp, p_bG, q_bG)
+        if out.held:
+            return TrackResult(None, reacquired, out.p, out.q, np.zeros(3), np.zeros(3), held=True)
         return TrackResult(None, reacquired, p_bG, q_bG, self.estimator.linear, self.estimator.angular)

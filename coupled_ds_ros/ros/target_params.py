@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from coupled_ds_ros.control.grasp_symmetry import DEFAULT_HYSTERESIS_RAD, UR5E_APPROACH_OFFSET_M
+from coupled_ds_ros.control.rest_hold import RestHoldConfig
 from coupled_ds_ros.control.target_monitor import Extrapolation, TargetMonitor
 from coupled_ds_ros.control.target_tracker import TrackerConfig
 from coupled_ds_ros.core.frames import RigidTransform
@@ -153,6 +154,24 @@ PARAMS = (
         unit="Hz", low=0.01, high=100.0,
     ),
     ParamSpec(
+        "rest_window_s", RestHoldConfig.window_s,
+        "a target whose last rest_window_s of poses stay within rest_radius_m / rest_radius_rad of their mean "
+        "and do not drift (rest_drift_m / rest_drift_rad between the window's halves) is at rest: the mean is "
+        "handed on, held until it moves more than the drift, with a zero twist, so the arm does not chase Vicon "
+        "noise or marker flicker (control/rest_hold); a creep slower than 2.4 cm/s is followed in steps; 0 "
+        "turns it off", unit="s", low=0.0, high=5.0,
+    ),
+    ParamSpec("rest_radius_m", RestHoldConfig.radius_m, "rest hold: largest distance of a pose from the window "
+              "mean (a real move leaves this ball and is followed at once)", unit="m", low=0.0, high=0.1),
+    ParamSpec("rest_drift_m", RestHoldConfig.drift_m, "rest hold: largest distance between the means of the "
+              "window's older and newer halves to become held (3x to stay held), and the deadband of the held "
+              "position", unit="m", low=0.0, high=0.05),
+    ParamSpec("rest_radius_rad", RestHoldConfig.radius_rad, "rest hold: largest rotation of a pose from the window "
+              "mean", unit="rad", low=0.0, high=1.0),
+    ParamSpec("rest_drift_rad", RestHoldConfig.drift_rad, "rest hold: largest rotation between the half-window "
+              "means to become held (3x to stay held), and the deadband of the held orientation",
+              unit="rad", low=0.0, high=0.5),
+    ParamSpec(
         "log_throttle_s", 1.0, "minimum interval between repeated warnings", unit="s", low=0.1, high=60.0
     ),
     *SOURCE_PARAM_SPECS,
@@ -209,6 +228,8 @@ def tracker_config_from(values: dict[str, Any]) -> TrackerConfig:
         symmetry_axis_obj=tuple(values["object_symmetry_axis"]),
         symmetry_hysteresis_rad=values["object_symmetry_hysteresis_rad"],
         symmetry_approach_offset_m=values["object_symmetry_approach_offset_m"],
+        rest=RestHoldConfig(values["rest_window_s"], values["rest_radius_m"], values["rest_drift_m"],
+                            values["rest_radius_rad"], values["rest_drift_rad"]),
     )
 
 
