@@ -28,7 +28,7 @@ from coupled_ds_ros.sim.fake_vicon import BottleMotion
 from faults import injectors as inj
 from faults.harness import Harness
 from faults.injectors import Window
-from faults.recorder import OSCILLATION_MAX_REVERSALS_PER_S
+from faults.recorder import OSCILLATION_MAX_REVERSALS_PER_S, RAMP_SLACK_S
 
 FAULT_AT_S = 1.0
 GRASP_TIMEOUT_S = 15.0
@@ -41,6 +41,9 @@ SLACK_S = float(os.environ.get("COUPLED_DS_FAULT_SLACK_S", "0.05"))
 #: at its acceleration limit, 1.5 rad/s at 10 rad/s² (ik_node defaults; max_stop_time_s = 0.3 s only
 #: shortens stops from faster speeds). Every bound on a ramped stop adds it.
 IK_STOP_RAMP_S = 1.5 / 10.0
+#: cases whose stop may be a step (zeros at once), with why: the command itself can no longer be trusted.
+#: Every other case must ramp (faults.recorder.Recorder.worst_step_rad_s).
+STEP_ALLOWED: dict[str, str] = {}
 
 
 @dataclass
@@ -93,6 +96,12 @@ def common_failures(h: Harness, out: Outcome) -> None:
         out.failures.append(f"{rec.non_finite_targets} non-finite targets on /coupled_ds/target")
     if s["max_command_rad_s"] > limit + 1e-9 or s["joint_speed_violations"]:
         out.failures.append(f"joint speed {s['max_command_rad_s']:.3f} rad/s above the limit {limit} rad/s")
+    step, step_at = s["worst_step_rad_s"]
+    out.measured["worst_step_above_ramp_rad_s"] = round(step, 4)
+    if step > 0.0 and out.name not in STEP_ALLOWED:
+        out.failures.append(f"not a ramp: a command changed {step:.3f} rad/s faster than the acceleration limit "
+                            f"{s['joint_accel_limit_rad_s2']} rad/s² allows (+{RAMP_SLACK_S} s of receipt slack), "
+                            f"at {step_at - h.t0_s:.3f} s")
     if s["reversals_per_s"] > OSCILLATION_MAX_REVERSALS_PER_S:
         out.failures.append(f"oscillation: {s['reversals_per_s']:.2f} joint velocity reversals per second")
     if s["limit_hits"]:
@@ -539,12 +548,13 @@ def push_case(name: str, size_m: float) -> Callable[..., Outcome]:
 
 def flicker_case(ctx: Any, ds: CoupledDS) -> Outcome:
     """The target flickers 8 mm in and out of the 5 mm tolerance every 0.1 s (< the 0.3 s dwell) near the
-    end: the gripper closes exactly once, after the flicker stops; re-arm opens it and allows one more close."""
+    end: the gripper closes exactly once (on the held mean of the still bottle, during the flicker, or after
+    it); re-arm opens it and allows one more close."""
     name = "gripper_flicker_and_rearm"
     out = Outcome(name, "Gripper", repro=repro(name),
                   notes="The target flickers 8 mm every 0.1 s (inside target_node's 2 cm outlier slack, so it is "
-                        "accepted): the arm tracks the flicker, which the oscillation criterion flags; the "
-                        "gripper criterion (one close, one more after re-arm) is what this case is about.")
+                        "accepted); target_node holds the still bottle at its mean (rest_window_s), so the arm "
+                        "does not follow the flicker. ")
     window = Window(2.5, 2.5)
     with Harness(ctx, ds, vicon_fault=inj.flicker((0.0, 0.008, 0.0), 0.1), vicon_window=window) as h:
         h.spin_until(h.grasped, window.end_s)

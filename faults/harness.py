@@ -121,6 +121,7 @@ class Harness:
             non_finite_twists_on_wire=rec.twists.non_finite_count(),
             max_command_rad_s=rec.max_joint_speed_rad_s(),
             reversals_per_s=rec.reversals_per_s(),
+            worst_step_rad_s=rec.worst_step_rad_s(r["joint_accel_limit_rad_s2"]),
             limit_hits=int(self.sim.sim.limit_hits),
         )
         return r

@@ -29,9 +29,17 @@ ZERO_RAD_S = 1e-9
 #: (rad/s) or back
 OSCILLATION_SWING_RAD_S = 0.05
 #: ... and the arm oscillates when one joint flips more often than this within any 1 s window: 4 flips
-#: are two full periods. (The fault-free static grasp itself shows 3 flips within 1 s on the elbow and
-#: wrist_2 during the final approach, up to 0.6 rad/s: reported in docs/reliability.md, not hidden here.)
+#: are two full periods. (The fault-free static grasp itself shows one flip per joint at most: the curved
+#: path far from the goal and the lift after the close, docs/design.md §2.12; reported in
+#: docs/reliability.md, not hidden here.)
 OSCILLATION_MAX_REVERSALS_PER_S = float(os.environ.get("COUPLED_DS_FAULT_MAX_REVERSALS_PER_S", "3.0"))
+#: ramps: two commands received Δt apart may differ by at most a·(Δt + this) on any joint (a: the IK's
+#: joint_accel_limit_rad_s2). The slack (s) absorbs receipt jitter: an executor that takes two commands in
+#: one batch receives them ~0 s apart although they were sent a period apart. A step to zero from above
+#: a·slack (0.2 rad/s at 10 rad/s²) is caught.
+RAMP_SLACK_S = 0.02
+#: ... checked over pairs up to this far apart (s): longer spans cannot hide a step that shorter ones show
+RAMP_WINDOW_S = 0.1
 
 
 @dataclass
@@ -150,6 +158,28 @@ class Recorder(Node):
         t, v = self.commands.array(t0_s, t1_s)
         finite = np.isfinite(v).all(axis=1) if len(t) else np.zeros(0, bool)
         return float(worst_flips_per_window(t[finite], v[finite], OSCILLATION_SWING_RAD_S)) if len(t) else 0.0
+
+    def worst_step_rad_s(self, accel_limit_rad_s2: float, t0_s: float = -math.inf,
+                         t1_s: float = math.inf) -> tuple[float, float | None]:
+        """Ramp check: the largest excess (rad/s) of ``‖v_j − v_i‖∞`` over ``a (t_j − t_i + RAMP_SLACK_S)`` for
+        received commands i < j at most :data:`RAMP_WINDOW_S` apart, and the receipt time of the worst ``j``
+        (``(0, None)`` when no pair exceeds it). > 0: some command changed faster than the acceleration limit
+        allows: a step, not a ramp. Non-finite commands are left out (counted and failed elsewhere)."""
+        t, v = self.commands.array(t0_s, t1_s)
+        finite = np.isfinite(v).all(axis=1) if len(t) else np.zeros(0, bool)
+        t, v = t[finite], v[finite]
+        worst, worst_t = 0.0, None
+        for lag in range(1, len(t)):
+            dt = t[lag:] - t[:-lag]
+            near = dt <= RAMP_WINDOW_S
+            if not near.any():
+                break
+            excess = np.max(np.abs(v[lag:] - v[:-lag]), axis=1) - accel_limit_rad_s2 * (dt + RAMP_SLACK_S)
+            excess[~near] = -math.inf
+            i = int(np.argmax(excess))
+            if excess[i] > worst:
+                worst, worst_t = float(excess[i]), float(t[lag + i])
+        return worst, worst_t
 
     def first_status_after(self, t_s: float, state: str) -> float | None:
         for ts, s in self.ik_status:

@@ -7,6 +7,7 @@ non-finite published, speed limit kept, no oscillation, the grasp completed wher
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -33,7 +34,7 @@ from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES
 from coupled_ds_ros.ros.conversions import fill_pose, fill_twist
 from coupled_ds_ros.ros.ik_node import IkNode
 from faults.cases import catalogue
-from faults.recorder import sign_flip_times, worst_flips_per_window
+from faults.recorder import RAMP_SLACK_S, Recorder, Stream, sign_flip_times, worst_flips_per_window
 
 # kill_ik_node measures how far the velocity interface drifts after a SIGKILL (unbounded by design: see
 # docs/reliability.md); on a machine with both cores busy its recorder starves, so it runs in `make faults`.
@@ -66,6 +67,37 @@ def test_oscillation_measure_counts_sign_flips_beyond_the_threshold_only():
     assert sign_flip_times(t, noise, 0.05) == []
     stop_and_go = np.where((t > 0.5) & (t < 1.0), 0.0, 1.0)  # a stop is not a reversal
     assert sign_flip_times(t, stop_and_go, 0.05) == []
+
+
+class _Commands:
+    """The part of a Recorder that the ramp check reads: its command stream (receipt times set by hand)."""
+
+    def __init__(self, t: np.ndarray, v: np.ndarray) -> None:
+        self.commands = Stream(list(map(float, t)), [np.asarray(row, dtype=float) for row in v])
+
+    worst_step_rad_s = Recorder.worst_step_rad_s
+
+
+def _stop(v0: float, accel: float, period_s: float = 0.004) -> tuple[np.ndarray, np.ndarray]:
+    """One joint at v0 rad/s for 0.2 s, then ramped to zero at ``accel`` rad/s² (a step: accel = inf)."""
+    t = np.arange(0.0, 0.6, period_s)
+    v = np.where(t < 0.2, v0, np.maximum(v0 - accel * (t - 0.2), 0.0) if np.isfinite(accel) else 0.0)
+    return t, np.column_stack([v] + [np.zeros_like(t)] * 5)
+
+
+def test_ramp_check_passes_a_ramp_at_the_limit_and_catches_a_step_to_zero():
+    assert _Commands(*_stop(1.0, 10.0)).worst_step_rad_s(10.0) == (0.0, None)
+    step, at = _Commands(*_stop(0.42, math.inf)).worst_step_rad_s(10.0)  # 0.42 rad/s to 0 in one message
+    assert step == pytest.approx(0.42 - 10.0 * (0.004 + RAMP_SLACK_S)) and at == pytest.approx(0.2, abs=0.005)
+    # twice the limit is caught too, however it is spread
+    assert _Commands(*_stop(1.0, 25.0)).worst_step_rad_s(10.0)[0] > 0.0
+
+
+def test_ramp_check_tolerates_commands_received_in_batches():
+    t, v = _stop(1.0, 10.0)
+    batched = t.copy()
+    batched[1::2] = batched[::2][: len(batched[1::2])] + 1e-5  # every pair received 10 µs apart
+    assert _Commands(batched, v).worst_step_rad_s(10.0) == (0.0, None)
 
 
 # ----------------------------------------------------- regression tests for bugs found by the suite

@@ -415,6 +415,7 @@ class GraspSim:
             "final_orientation_error_rad": last[19] if last else None,
             "max_joint_speed_rad_s": float(self.sim.max_joint_speed_rad_s),
             "joint_speed_limit_rad_s": float(ik["joint_speed_limit_rad_s"]),
+            "joint_accel_limit_rad_s2": float(ik["joint_accel_limit_rad_s2"]),
             "joint_speed_violations": int(self.sim.speed_violations),
             "missed_cycles": int(self.ds.missed_cycles - (self._missed_at_warmup or 0)),
             "missed_cycles_including_startup": int(self.ds.missed_cycles),
