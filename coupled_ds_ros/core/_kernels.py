@@ -29,6 +29,12 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
 
 _hamilton = jit(quaternion.hamilton)
 
+#: a step whose Gaussian exponent ρ² ‖y − c‖² (σ² for rotations) exceeds this at a point is skipped there:
+#: its weight exp(−50) ≈ 2e-22 moves the point (turns the orientation) by that fraction of its vector,
+#: and its gradient ‖∇w‖ = 2ρ² w ‖y − c‖ ≤ 2 √50 ρ · 2e-22 (below 1e-19 ‖v‖/L at the width cap 30/L)
+#: changes the Jacobians by less: far below the rounding of the sums. Many steps are that far from a point.
+NEGLIGIBLE_EXPONENT = 50.0
+
 
 @jit
 def _qmul(a, b, out):
@@ -64,7 +70,10 @@ def _qmat(q, R):
 
 @jit
 def inverse_position(kind, center, vector, width, y, x_out, tol, max_iter):
-    """h⁻¹(y) into x_out (rotation steps do not move positions); Newton + bisection per step."""
+    """h⁻¹(y) into x_out (rotation steps do not move positions); Newton + bisection per step.
+
+    A translation step whose weight at the preimage is below exp(−``NEGLIGIBLE_EXPONENT``) is skipped.
+    """
     x0, x1, x2 = y[0], y[1], y[2]
     for j in range(len(kind) - 1, -1, -1):
         if kind[j] != 0:
@@ -73,8 +82,12 @@ def inverse_position(kind, center, vector, width, y, x_out, tol, max_iter):
         vx, vy, vz = vector[j, 0], vector[j, 1], vector[j, 2]
         ax, ay, az = x0 - center[j, 0], x1 - center[j, 1], x2 - center[j, 2]
         aa = ax * ax + ay * ay + az * az
-        av = ax * vx + ay * vy + az * vz
         vv = vx * vx + vy * vy + vz * vz
+        # The root t ∈ [0, 1] is the weight at the preimage, ≥ ‖a‖ − ‖v‖ from the centre: skip if negligible.
+        gap = math.sqrt(aa) - math.sqrt(vv)
+        if gap > 0.0 and w2 * gap * gap > NEGLIGIBLE_EXPONENT:
+            continue
+        av = ax * vx + ay * vy + az * vz
         t = math.exp(-w2 * aa)
         lo, hi = 0.0, 1.0
         for _ in range(max_iter):
@@ -96,7 +109,10 @@ def inverse_position(kind, center, vector, width, y, x_out, tol, max_iter):
 
 @jit
 def forward_jacobians(kind, center, vector, width, x, y, g, J_h, J_w):
-    """h(x) → y, g(x) → g, ∂h/∂x → J_h, J_ω → J_w (all written in place; docs/design.md §2.3 recursion)."""
+    """h(x) → y, g(x) → g, ∂h/∂x → J_h, J_ω → J_w (all written in place; docs/design.md §2.3 recursion).
+
+    A step whose exponent ρ² ‖y − c‖² exceeds ``NEGLIGIBLE_EXPONENT`` is skipped.
+    """
     y[0], y[1], y[2] = x[0], x[1], x[2]
     g[0], g[1], g[2], g[3] = 1.0, 0.0, 0.0, 0.0
     for i in range(3):
@@ -111,7 +127,10 @@ def forward_jacobians(kind, center, vector, width, x, y, g, J_h, J_w):
     for j in range(len(kind)):
         w2 = width[j] * width[j]
         dx, dy, dz = y[0] - center[j, 0], y[1] - center[j, 1], y[2] - center[j, 2]
-        weight = math.exp(-w2 * (dx * dx + dy * dy + dz * dz))
+        exponent = w2 * (dx * dx + dy * dy + dz * dz)
+        if exponent > NEGLIGIBLE_EXPONENT:
+            continue  # weight and gradient negligible: the step leaves y, g and both Jacobians as they are
+        weight = math.exp(-exponent)
         for k in range(3):
             dJ[k] = dx * J_h[0, k] + dy * J_h[1, k] + dz * J_h[2, k]
         if kind[j] == 0:
