@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from coupled_ds_ros.core import greedy_fit_kernel
 from coupled_ds_ros.core import quaternion as quat
 
 TRANSLATION = 0
@@ -286,8 +287,56 @@ def fit_pose_diffeomorphism(
 
     # Work in units of the data's extent so that the settings are scale-free.
     L = max(float(np.max(np.linalg.norm(np.vstack([src_x, tgt_x]), axis=1))), 1e-9)
-    z = src_x / L
-    y_t = tgt_x / L
+    greedy = _greedy_compiled if greedy_fit_kernel.HAVE_KERNEL else _greedy_numpy
+    kind, center, vector, width, history_l, iterations = greedy(src_x / L, tgt_x / L, src_q, tgt_q, s, translate)
+    # Back to metres: centres and translations × L, widths / L (rotation logs are angles).
+    phi = PoseDiffeomorphism(kind, center * L, np.where((kind == TRANSLATION)[:, None], vector * L, vector), width / L)
+    history = [(float(p * L), float(r)) for p, r in history_l]
+    if anchor:
+        phi = anchor_ends(phi, src_x[0], src_q[0], tgt_x[0], tgt_q[0], L, translate=translate)
+    y_fit, q_fit = phi.forward(src_x, src_q)
+    pos_err = np.linalg.norm(y_fit - tgt_x, axis=1)
+    rot_err = quat.distance(q_fit, tgt_q)
+    report = FitReport(
+        max_position_error_m=float(pos_err.max()),
+        max_orientation_error_rad=float(rot_err.max()),
+        mean_position_error_m=float(pos_err.mean()),
+        mean_orientation_error_rad=float(rot_err.mean()),
+        n_steps=phi.n_steps,
+        fit_time_s=time.perf_counter() - start,
+        history=history,
+        iterations=iterations,
+    )
+    return phi, report
+
+
+def _greedy_compiled(z: np.ndarray, y_t: np.ndarray, src_q: np.ndarray, tgt_q: np.ndarray, s: FitSettings,
+                     translate: bool) -> tuple:
+    """The greedy iterations by :func:`coupled_ds_ros.core.greedy_fit_kernel.greedy_fit` (same outputs as
+    :func:`_greedy_numpy`)."""
+    cap = 2 * s.iterations
+    kind = np.zeros(cap, dtype=np.int64)
+    center = np.zeros((cap, 3))
+    vector = np.zeros((cap, 3))
+    width = np.zeros(cap)
+    history = np.zeros((s.iterations + 1, 2))
+    n_steps, n_hist, iterations = greedy_fit_kernel.greedy_fit(
+        np.ascontiguousarray(z, dtype=float), np.ascontiguousarray(y_t, dtype=float),
+        np.array(src_q, dtype=float, order="C"), np.ascontiguousarray(tgt_q, dtype=float), bool(translate),
+        int(s.iterations), float(s.position_step_fraction), float(s.orientation_step_fraction), float(s.margin),
+        float(s.tol_position), float(s.tol_orientation_rad), float(s.max_orientation_gradient),
+        float(s.min_width), float(s.max_width), kind, center, vector, width, history,
+    )  # fmt: skip
+    return kind[:n_steps], center[:n_steps], vector[:n_steps], width[:n_steps], history[:n_hist], int(iterations)
+
+
+def _greedy_numpy(z: np.ndarray, y_t: np.ndarray, src_q: np.ndarray, tgt_q: np.ndarray, s: FitSettings,
+                  translate: bool) -> tuple:
+    """The greedy iterations of :func:`fit_pose_diffeomorphism` in numpy, in units of the extent L
+    (positions z, y_t (N, 3) / L; widths × L): the reference of the compiled kernel, and the path without
+    numba. Returns (kind, center, vector, width) of the steps (centres and translations / L, rotation logs in
+    rad, widths × L), the history (max position error / L, max
+    angle) before each iteration, and the number of iterations that added steps."""
     qc = src_q.copy()
     kinds: list[int] = []
     centers: list[np.ndarray] = []
@@ -299,7 +348,7 @@ def fit_pose_diffeomorphism(
     for _ in range(s.iterations):
         pos_err = np.linalg.norm(y_t - z, axis=1)
         rot_err = quat.distance(tgt_q, qc)
-        history.append((float(pos_err.max() * L), float(rot_err.max())))
+        history.append((float(pos_err.max()), float(rot_err.max())))
         pos_done = (not translate) or pos_err.max() <= s.tol_position
         rot_done = rot_err.max() <= s.tol_orientation_rad
         if pos_done and rot_done:
@@ -319,9 +368,9 @@ def fit_pose_diffeomorphism(
             rho = _bounded_argmin(pos_cost, min(s.min_width, rho_max), rho_max)
             z = z + np.exp(-rho * rho * d2)[:, None] * v
             kinds.append(TRANSLATION)
-            centers.append(c * L)
-            vectors.append(v * L)
-            widths.append(rho / L)
+            centers.append(c)
+            vectors.append(v)
+            widths.append(rho)
         rot_err = quat.distance(tgt_q, qc)
         if rot_err.max() > s.tol_orientation_rad:
             n = int(np.argmax(rot_err))
@@ -340,32 +389,18 @@ def fit_pose_diffeomorphism(
                 sigma = _bounded_argmin(rot_cost, min(s.min_width, sigma_max), sigma_max)
                 qc = quat.mul(quat.exp(np.exp(-sigma * sigma * d2)[:, None] * u), qc)
                 kinds.append(ROTATION)
-                centers.append(p * L)
+                centers.append(p)
                 vectors.append(u)
-                widths.append(sigma / L)
+                widths.append(sigma)
 
-    phi = PoseDiffeomorphism(
+    return (
         np.asarray(kinds, dtype=np.int64),
         np.asarray(centers, dtype=float).reshape(-1, 3),
         np.asarray(vectors, dtype=float).reshape(-1, 3),
         np.asarray(widths, dtype=float),
+        np.asarray(history, dtype=float).reshape(-1, 2),
+        iterations,
     )
-    if anchor:
-        phi = anchor_ends(phi, src_x[0], src_q[0], tgt_x[0], tgt_q[0], L, translate=translate)
-    y_fit, q_fit = phi.forward(src_x, src_q)
-    pos_err = np.linalg.norm(y_fit - tgt_x, axis=1)
-    rot_err = quat.distance(q_fit, tgt_q)
-    report = FitReport(
-        max_position_error_m=float(pos_err.max()),
-        max_orientation_error_rad=float(rot_err.max()),
-        mean_position_error_m=float(pos_err.mean()),
-        mean_orientation_error_rad=float(rot_err.mean()),
-        n_steps=phi.n_steps,
-        fit_time_s=time.perf_counter() - start,
-        history=history,
-        iterations=iterations,
-    )
-    return phi, report
 
 
 #: width of the anchoring steps, in 1/L: broad enough to stay smooth; where the start lies close to

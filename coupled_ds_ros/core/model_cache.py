@@ -25,7 +25,8 @@ from coupled_ds_ros.core.model_io import ModelFileError, load_model, save_model
 __all__ = ["cache_key", "default_cache_dir", "fit_cached"]
 
 #: the modules whose code decides the fitted model (their source is part of the key)
-_FIT_MODULES = ("coupled_ds.py", "diffeomorphism.py", "_kernels.py", "demonstration.py", "quaternion.py",
+_FIT_MODULES = ("coupled_ds.py", "diffeomorphism.py", "_kernels.py", "greedy_fit_kernel.py", "demonstration.py",
+                "quaternion.py",
                 "model_io.py")
 
 
