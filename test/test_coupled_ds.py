@@ -173,9 +173,9 @@ def test_a_fit_refused_by_the_rollout_check_is_refit_with_gentler_steps_before_i
     real = cds.check_rollouts
     seen = []
 
-    def check(ds, n_starts=32, seed=0, passes=lambda fit: fit.margin < 0.9):
+    def check(ds, n_starts=32, seed=0, passes=lambda fit: fit.margin < 0.9, **options):
         seen.append((ds.settings.fit.position_step_fraction, ds.settings.fit.margin))
-        c = real(ds, 4, seed)
+        c = real(ds, 4, seed, **options)
         ok = passes(ds.settings.fit)
         return cds.RolloutCheck(c.n_starts, c.max_linear_m_s, c.linear_limit_m_s if ok else 0.0,
                                 c.max_angular_rad_s, c.angular_limit_rad_s, c.max_turn_excess_rad,
@@ -186,7 +186,8 @@ def test_a_fit_refused_by_the_rollout_check_is_refit_with_gentler_steps_before_i
     assert seen == [(0.5, 0.9), (0.4, 0.9), (0.5, 0.6)]
     assert (ds.settings.fit.position_step_fraction, ds.settings.fit.margin) == (0.5, 0.6) and ds.rollout_check.ok
     seen.clear()
-    monkeypatch.setattr(cds, "check_rollouts", lambda ds, n, seed=0: check(ds, n, seed, passes=lambda f: False))
+    monkeypatch.setattr(cds, "check_rollouts",
+                        lambda ds, n, seed=0, **options: check(ds, n, seed, passes=lambda f: False, **options))
     with pytest.raises(cds.UnsafeModelError, match=r"^fit refused: rollouts .*; refit with β = 0.4: rollouts .*; "
                                                    r"refit with μ = 0.6: rollouts "):  # fmt: skip
         cds.CoupledDS.fit(demo, cds.DSSettings(check_starts=4))

@@ -236,6 +236,35 @@ def ds_twist(
 
 
 @jit
+def _at_attractor(xb, qb, tol_pos, tol_rot):
+    """Within tol_pos (m) of the origin and tol_rot (rad, full angle) of the identity."""
+    dist = math.sqrt(xb[0] * xb[0] + xb[1] * xb[1] + xb[2] * xb[2])
+    ang = 2.0 * math.acos(min(1.0, abs(qb[0])))
+    return dist <= tol_pos and ang <= tol_rot
+
+
+@jit
+def _advance(xb, qb, tw, dt, max_linear, max_angular, half, dq, tmp):
+    """One rollout step from the twist tw = [v, ω]: the one-factor speed limit (≤ 0: none), then
+    ``x ← x + dt s v`` and ``q ← exp(½ dt s ω) ⊗ q`` (renormalised), in place."""
+    s = 1.0
+    nl = math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
+    na = math.sqrt(tw[3] * tw[3] + tw[4] * tw[4] + tw[5] * tw[5])
+    if max_linear > 0.0 and nl * s > max_linear:
+        s = max_linear / nl
+    if max_angular > 0.0 and na * s > max_angular:
+        s = max_angular / na
+    for i in range(3):
+        xb[i] += dt * s * tw[i]
+        half[i] = 0.5 * dt * s * tw[3 + i]
+    _qexp_scaled(half, 1.0, dq)
+    _qmul(dq, qb, tmp)
+    nq = math.sqrt(tmp[0] * tmp[0] + tmp[1] * tmp[1] + tmp[2] * tmp[2] + tmp[3] * tmp[3])
+    for i in range(4):
+        qb[i] = tmp[i] / nq
+
+
+@jit
 def rollout(
     x0, q0, dt, n_steps, tol_pos, tol_rot,
     k1, c1, v1, w1, k2, c2, v2, w2,
@@ -272,11 +301,8 @@ def rollout(
                 xs[m, step, i] = xb[i]
             for i in range(4):
                 qs[m, step, i] = qb[i]
-            if n_done[m] < 0:
-                dist = math.sqrt(xb[0] * xb[0] + xb[1] * xb[1] + xb[2] * xb[2])
-                ang = 2.0 * math.acos(min(1.0, abs(qb[0])))
-                if dist <= tol_pos and ang <= tol_rot:
-                    n_done[m] = step
+            if n_done[m] < 0 and _at_attractor(xb, qb, tol_pos, tol_rot):
+                n_done[m] = step
             if step == n_steps or n_done[m] >= 0:
                 inverse_position(k1, c1, v1, w1, xb, x_lat, 1e-14, 60)
                 V[m, step] = x_lat[0] * x_lat[0] + x_lat[1] * x_lat[1] + x_lat[2] * x_lat[2]
@@ -288,21 +314,7 @@ def rollout(
             first = False
             for i in range(4):
                 e_prev[i] = e_out[i]
-            s = 1.0
-            nl = math.sqrt(tw[0] * tw[0] + tw[1] * tw[1] + tw[2] * tw[2])
-            na = math.sqrt(tw[3] * tw[3] + tw[4] * tw[4] + tw[5] * tw[5])
-            if max_linear > 0.0 and nl * s > max_linear:
-                s = max_linear / nl
-            if max_angular > 0.0 and na * s > max_angular:
-                s = max_angular / na
-            for i in range(3):
-                xb[i] += dt * s * tw[i]
-                half[i] = 0.5 * dt * s * tw[3 + i]
-            _qexp_scaled(half, 1.0, dq)
-            _qmul(dq, qb, tmp)
-            nq = math.sqrt(tmp[0] * tmp[0] + tmp[1] * tmp[1] + tmp[2] * tmp[2] + tmp[3] * tmp[3])
-            for i in range(4):
-                qb[i] = tmp[i] / nq
+            _advance(xb, qb, tw, dt, max_linear, max_angular, half, dq, tmp)
         if n_done[m] >= 0:
             for step in range(n_done[m] + 1, n_steps + 1):
                 for i in range(3):
@@ -310,3 +322,84 @@ def rollout(
                 for i in range(4):
                     qs[m, step, i] = qb[i]
                 V[m, step] = V[m, n_done[m]]
+
+
+@jit
+def rollout_peaks(
+    x0, q0, dt, n_steps, tol_pos, tol_rot,
+    k1, c1, v1, w1, k2, c2, v2, w2,
+    P, v_lat, r0_l1, beta, max_feedback, hysteresis,
+    linear_limit, angular_limit, allowed_turn, stop_at_failure,
+    v_max, w_max, turned, n_done,
+):  # fmt: skip
+    """The rollouts of :func:`rollout` (no speed limit) measured on the fly instead of stored: per start m,
+    the peak step speeds ``v_max[m] = max ‖x_{k+1} − x_k‖/dt`` (m/s) and
+    ``w_max[m] = max d(q_{k+1}, q_k)/dt`` (rad/s, ``d = 2 arccos|⟨·,·⟩|``) and the turned angle
+    ``turned[m] = dt Σ_k d(q_{k+1}, q_k)/dt`` (rad) over the n_steps steps, the held states after convergence
+    included (as differences of :func:`rollout`'s output would give them); ``n_done`` as there.
+
+    With ``stop_at_failure``, stops at the first step where a start exceeds ``linear_limit``,
+    ``angular_limit`` or its ``allowed_turn[m]`` (the turned angle only grows): the starts from there on
+    are left at v_max = w_max = turned = 0, n_done = −1. Returns the number of starts measured (M when
+    nothing failed or without ``stop_at_failure``)."""
+    M = x0.shape[0]
+    tw = np.empty(6)
+    e_prev = np.empty(4)
+    e_out = np.empty(4)
+    dq = np.empty(4)
+    tmp = np.empty(4)
+    xb = np.empty(3)
+    qb = np.empty(4)
+    x_old = np.empty(3)
+    q_old = np.empty(4)
+    half = np.empty(3)
+    x_lat = np.empty(3)
+    for m in range(M):
+        v_max[m] = 0.0
+        w_max[m] = 0.0
+        turned[m] = 0.0
+        n_done[m] = -1
+    for m in range(M):
+        for i in range(3):
+            xb[i] = x0[m, i]
+        for i in range(4):
+            qb[i] = q0[m, i]
+        e_prev[0], e_prev[1], e_prev[2], e_prev[3] = 1.0, 0.0, 0.0, 0.0
+        first = True
+        failed = False
+        total = 0.0
+        for step in range(n_steps + 1):
+            if _at_attractor(xb, qb, tol_pos, tol_rot):
+                n_done[m] = step
+            if step == n_steps or n_done[m] >= 0:
+                # The held state: each remaining difference is x − x = 0 and d(q, q) (0 up to rounding).
+                d = abs(qb[0] * qb[0] + qb[1] * qb[1] + qb[2] * qb[2] + qb[3] * qb[3])
+                w_held = 2.0 * math.acos(min(d, 1.0))
+                if n_steps > step:
+                    total += (n_steps - step) * (w_held / dt)
+                    w_max[m] = max(w_max[m], w_held / dt)
+                break
+            ds_twist(xb, qb, k1, c1, v1, w1, k2, c2, v2, w2, P, v_lat, r0_l1, beta, max_feedback,
+                     -1.0 if first else hysteresis, e_prev, tw, e_out, x_lat)
+            first = False
+            for i in range(4):
+                e_prev[i] = e_out[i]
+            for i in range(3):
+                x_old[i] = xb[i]
+            for i in range(4):
+                q_old[i] = qb[i]
+            _advance(xb, qb, tw, dt, 0.0, 0.0, half, dq, tmp)
+            ex, ey, ez = xb[0] - x_old[0], xb[1] - x_old[1], xb[2] - x_old[2]
+            v = math.sqrt(ex * ex + ey * ey + ez * ez) / dt
+            d = abs(qb[0] * q_old[0] + qb[1] * q_old[1] + qb[2] * q_old[2] + qb[3] * q_old[3])
+            w = 2.0 * math.acos(min(d, 1.0)) / dt
+            total += w  # Σ w then × dt, as the sum of differences divided by dt would be
+            v_max[m] = max(v_max[m], v)
+            w_max[m] = max(w_max[m], w)
+            if stop_at_failure and (v > linear_limit or w > angular_limit or total * dt > allowed_turn[m]):
+                failed = True
+                break
+        turned[m] = total * dt
+        if failed:
+            return m + 1
+    return M

@@ -128,7 +128,7 @@ class CoupledDS:
         demo_b = to_grasp_frame(demonstration, s.n_samples)
         ds = cls._fit_grasp_frame(demo_b, s)
         if s.check_starts > 0:
-            ds.rollout_check = check_rollouts(ds, s.check_starts)
+            ds.rollout_check = check_rollouts(ds, s.check_starts, stop_at_failure=True)
             tried = [ds.rollout_check.describe()]
             # A refused fit is an ill-conditioned Φ1 (LASA BendedLine: a speed spike of 1 m/s where
             # σ_min(J_h1) ~ 2e-4): refit with gentler greedy steps before refusing (docs/method.md §1(e)).
@@ -139,7 +139,7 @@ class CoupledDS:
                 if fit_m == s.fit:
                     continue
                 ds = cls._fit_grasp_frame(demo_b, replace(s, fit=fit_m))
-                ds.rollout_check = check_rollouts(ds, s.check_starts)
+                ds.rollout_check = check_rollouts(ds, s.check_starts, stop_at_failure=True)
                 label = ", ".join(f"{_FIT_SYMBOLS[k]} = {getattr(fit_m, k):g}" for k in change)
                 tried.append(f"{label}: {ds.rollout_check.describe()}")
             if not ds.rollout_check.ok:
@@ -356,7 +356,8 @@ CHECK_TURN_TOLERANCE_RAD = float(np.radians(30.0))
 class RolloutCheck:
     """What :func:`check_rollouts` measured (speeds in m/s and rad/s, angles in rad, full angle).
 
-    ``max_turn_excess_rad`` is the largest ``turned − allowed`` over the starts, where a start
+    ``max_turn_excess_rad`` is the largest ``turned − allowed`` over the starts (those measured, when the
+    check stopped at the first failure: its peaks are then lower bounds), where a start
     turning its orientation by ∫‖ω‖dt is allowed ``d(q0, q_I) + 2 θ_max + excess + tolerance``:
     the shortest rotation to the goal, a detour out to the demonstrated orientations and back
     (θ_max: the demonstration's largest rotation from its final pose; a start far from the
@@ -371,11 +372,19 @@ class RolloutCheck:
     angular_limit_rad_s: float
     max_turn_excess_rad: float
     worst_turn_start: tuple[float, ...]
+    #: starts measured: ``n_starts`` unless the check stopped at a failing one (``stop_at_failure``).
+    n_measured: int = -1
+
+    @property
+    def complete(self) -> bool:
+        """Every start rolled out for the whole horizon (not stopped at the first bound exceeded)."""
+        return self.n_measured < 0 or self.n_measured >= self.n_starts
 
     @property
     def ok(self) -> bool:
         return (
-            self.max_linear_m_s <= self.linear_limit_m_s
+            self.complete
+            and self.max_linear_m_s <= self.linear_limit_m_s
             and self.max_angular_rad_s <= self.angular_limit_rad_s
             and self.max_turn_excess_rad <= 0.0
         )
@@ -391,10 +400,12 @@ class RolloutCheck:
         if not self.ok:
             x = ", ".join(f"{v:.3g}" for v in self.worst_turn_start)
             text += f" (worst start, grasp frame x y z qw qx qy qz: {x})"
+        if not self.complete:
+            text += f"; stopped at the first bound exceeded, in start {self.n_measured} of {self.n_starts}"
         return text
 
 
-def check_rollouts(ds: CoupledDS, n_starts: int = 32, seed: int = 0) -> RolloutCheck:
+def check_rollouts(ds: CoupledDS, n_starts: int = 32, seed: int = 0, stop_at_failure: bool = False) -> RolloutCheck:
     """Roll the DS out (compiled batch rollout, no speed limit) from the demonstration's start and
     ``n_starts`` random poses (positions uniform in the ball of radius 3 L around the goal, L the
     demonstration's extent; orientations uniform) for 4 T_demo, and measure the peak linear and
@@ -402,6 +413,11 @@ def check_rollouts(ds: CoupledDS, n_starts: int = 32, seed: int = 0) -> RolloutC
 
     Bounds (their reasons in docs/method.md): linear speed ≤ 4 × the peak demonstrated speed;
     angular speed ≤ 2 (the feedback saturation + the peak demonstrated angular speed).
+
+    The speeds are those of consecutive states (``‖x_{k+1} − x_k‖/dt``, ``d(q_{k+1}, q_k)/dt``), measured
+    while integrating (``_kernels.rollout_peaks``: the states are not stored). ``stop_at_failure``: stop at
+    the first step past a bound (what :meth:`CoupledDS.fit` needs to refit); the result then holds the
+    peaks up to there (``complete`` False, and ``ok`` False).
     """
     demo = ds.demo
     rng = np.random.default_rng(seed)
@@ -412,26 +428,35 @@ def check_rollouts(ds: CoupledDS, n_starts: int = 32, seed: int = 0) -> RolloutC
     q0 = np.vstack([demo.q[:1], quat.random_uniform(n_starts, rng)])
     T = demo.duration_s
     dt = T / 300.0
-    r = ds.rollout(x0, q0, 4.0 * T, dt, tol_position_m=1e-4 * L, tol_orientation_rad=1e-3)
-    v = np.linalg.norm(np.diff(r.x, axis=1), axis=2) / dt
-    w = quat.distance(r.q[:, 1:], r.q[:, :-1]) / dt
-    turned = np.sum(w, axis=1) * dt
     dtd = np.diff(demo.t)
     demo_v = np.linalg.norm(np.diff(demo.x, axis=0), axis=1) / dtd
     demo_w = quat.distance(demo.q[1:], demo.q[:-1]) / dtd
     theta = quat.angle(demo.q)
     excess = max(float(np.sum(demo_w * dtd)) - float(theta[0]), 0.0)
-    allowed = quat.angle(q0) + 2.0 * float(theta.max()) + excess + CHECK_TURN_TOLERANCE_RAD
-    worst = int(np.argmax(turned - allowed))
+    linear_limit = CHECK_LINEAR_FACTOR * float(demo_v.max())
+    angular_limit = CHECK_ANGULAR_FACTOR * (ds.settings.max_feedback_angular_speed_rad_s + float(demo_w.max()))
+    allowed = np.ascontiguousarray(quat.angle(q0) + 2.0 * float(theta.max()) + excess + CHECK_TURN_TOLERANCE_RAD)
+    m = len(x0)
+    v_max, w_max, turned = np.zeros(m), np.zeros(m), np.zeros(m)
+    done = np.empty(m, dtype=np.int64)
+    n_steps = int(np.ceil(4.0 * T / dt))  # as CoupledDS.rollout(x0, q0, 4 T, dt)
+    measured = _kernels.rollout_peaks(
+        np.ascontiguousarray(x0), np.ascontiguousarray(quat.normalize(q0)), float(dt), n_steps, 1e-4 * L, 1e-3,
+        *ds._kernel_args(),
+        float(ds.settings.hysteresis), linear_limit, angular_limit, allowed, bool(stop_at_failure),
+        v_max, w_max, turned, done,
+    )  # fmt: skip
+    excess_turn = (turned - allowed)[:measured]
+    worst = int(np.argmax(excess_turn))
     return RolloutCheck(
-        n_starts=len(x0),
-        max_linear_m_s=float(v.max()),
-        linear_limit_m_s=CHECK_LINEAR_FACTOR * float(demo_v.max()),
-        max_angular_rad_s=float(w.max()),
-        angular_limit_rad_s=CHECK_ANGULAR_FACTOR
-        * (ds.settings.max_feedback_angular_speed_rad_s + float(demo_w.max())),
-        max_turn_excess_rad=float((turned - allowed)[worst]),
+        n_starts=m,
+        max_linear_m_s=float(v_max.max()),
+        linear_limit_m_s=linear_limit,
+        max_angular_rad_s=float(w_max.max()),
+        angular_limit_rad_s=angular_limit,
+        max_turn_excess_rad=float(excess_turn[worst]),
         worst_turn_start=tuple(float(c) for c in np.concatenate([x0[worst], q0[worst]])),
+        n_measured=int(measured),
     )
 
 
