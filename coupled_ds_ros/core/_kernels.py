@@ -153,6 +153,35 @@ def forward_jacobians(kind, center, vector, width, x, y, g, J_h, J_w):
 
 
 @jit
+def forward_poses(kind, center, vector, width, x, q, y_out, g_out):
+    """``(h(x_i), g(x_i) ⊗ q_i)`` for rows x (N, 3) m, q (N, 4) into y_out, g_out: the pose map of
+    ``PoseDiffeomorphism.forward``, step by step (a step whose exponent exceeds ``NEGLIGIBLE_EXPONENT`` at
+    the point is skipped)."""
+    r = np.empty(4)
+    tmp = np.empty(4)
+    for n in range(x.shape[0]):
+        y0, y1, y2 = x[n, 0], x[n, 1], x[n, 2]
+        for i in range(4):
+            g_out[n, i] = q[n, i]
+        for j in range(len(kind)):
+            dx, dy, dz = y0 - center[j, 0], y1 - center[j, 1], y2 - center[j, 2]
+            exponent = width[j] * width[j] * (dx * dx + dy * dy + dz * dz)
+            if exponent > NEGLIGIBLE_EXPONENT:
+                continue
+            weight = math.exp(-exponent)
+            if kind[j] == 0:
+                y0 += weight * vector[j, 0]
+                y1 += weight * vector[j, 1]
+                y2 += weight * vector[j, 2]
+            else:
+                _qexp_scaled(vector[j], weight, r)
+                _qmul(r, g_out[n], tmp)
+                for i in range(4):
+                    g_out[n, i] = tmp[i]
+        y_out[n, 0], y_out[n, 1], y_out[n, 2] = y0, y1, y2
+
+
+@jit
 def ds_twist(
     x_b, q_b,
     k1, c1, v1, w1,

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from coupled_ds_ros.core import greedy_fit_kernel
+from coupled_ds_ros.core import _kernels, greedy_fit_kernel
 from coupled_ds_ros.core import quaternion as quat
 
 TRANSLATION = 0
@@ -294,7 +294,7 @@ def fit_pose_diffeomorphism(
     history = [(float(p * L), float(r)) for p, r in history_l]
     if anchor:
         phi = anchor_ends(phi, src_x[0], src_q[0], tgt_x[0], tgt_q[0], L, translate=translate)
-    y_fit, q_fit = phi.forward(src_x, src_q)
+    y_fit, q_fit = _forward_fast(phi, src_x, src_q)
     pos_err = np.linalg.norm(y_fit - tgt_x, axis=1)
     rot_err = quat.distance(q_fit, tgt_q)
     report = FitReport(
@@ -438,7 +438,7 @@ def anchor_ends(
     tgt_x = np.asarray(target_x, dtype=float).reshape(3)
     tgt_q = np.asarray(target_q, dtype=float).reshape(4)
     pts = np.vstack([src_x, np.zeros((1, 3))])
-    y_base, g_base = phi.forward(pts, np.vstack([src_q, quat.IDENTITY[None]]))
+    y_base, g_base = _forward_fast(phi, pts, np.vstack([src_q, quat.IDENTITY[None]]))
     width = _ANCHOR_WIDTH / L
     if translate:
         steps = None
@@ -456,6 +456,18 @@ def anchor_ends(
     for c, u, w in rot:
         phi = phi.appended(ROTATION, c, u, w)
     return phi
+
+
+def _forward_fast(phi: PoseDiffeomorphism, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``phi.forward(x, q)`` by the compiled ``_kernels.forward_poses`` (equal to rounding; numpy without
+    numba). x (N, 3) m, q (N, 4) → (h(x) (N, 3) m, g(x) ⊗ q (N, 4))."""
+    if not _kernels.HAVE_NUMBA:
+        return phi.forward(x, q)
+    x = np.ascontiguousarray(x, dtype=float).reshape(-1, 3)
+    q = np.ascontiguousarray(q, dtype=float).reshape(-1, 4)
+    y, g = np.empty_like(x), np.empty_like(q)
+    _kernels.forward_poses(phi.kind, phi.center, phi.vector, phi.width, x, q, y, g)
+    return y, g
 
 
 def _apply_steps(steps, kind: int, y: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

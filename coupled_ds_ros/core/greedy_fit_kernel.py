@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from coupled_ds_ros.core._kernels import HAVE_NUMBA, jit
+from coupled_ds_ros.core._kernels import HAVE_NUMBA, NEGLIGIBLE_EXPONENT, jit
 
 __all__ = ["HAVE_KERNEL", "brent_bounded", "greedy_fit", "pairwise_sum", "warm"]
 
@@ -133,15 +133,22 @@ def _rotated_distance(w, u, qc, tgt_q, i, r):
 
 
 @jit
-def _cost(mode, width, d2, vec, cur, tgt, tmp, r):
+def _cost(mode, width, d2, vec, cur, tgt, base, tmp, r):
     """The mean residual over the N samples after one step of width ``width`` centred where ``d2`` (N,)
     holds the squared distances: mode 0, translation ``vec`` of the positions ``cur`` (N, 3) towards
     ``tgt`` (N, 3), mean ‖tgt − (cur + e^{−ρ² d2} vec)‖; mode 1, rotation log ``vec`` of the orientations
-    ``cur`` (N, 4) towards ``tgt`` (N, 4), mean d(tgt, exp(e^{−σ² d2} vec) ⊗ cur)."""
+    ``cur`` (N, 4) towards ``tgt`` (N, 4), mean d(tgt, exp(e^{−σ² d2} vec) ⊗ cur).
+
+    ``base`` (N,) holds the residuals without the step (weight 0); a sample where the exponent exceeds
+    ``NEGLIGIBLE_EXPONENT`` (weight below 2e-22) takes it instead of being evaluated."""
     n = d2.shape[0]
     nw2 = -width * width
+    cut = -NEGLIGIBLE_EXPONENT
     if mode == _TRANSLATION_COST:
         for i in range(n):
+            if nw2 * d2[i] < cut:
+                tmp[i] = base[i]
+                continue
             w = math.exp(nw2 * d2[i])
             ex = tgt[i, 0] - (cur[i, 0] + w * vec[0])
             ey = tgt[i, 1] - (cur[i, 1] + w * vec[1])
@@ -149,12 +156,15 @@ def _cost(mode, width, d2, vec, cur, tgt, tmp, r):
             tmp[i] = math.sqrt(ex * ex + ey * ey + ez * ez)
     else:
         for i in range(n):
-            tmp[i] = _rotated_distance(math.exp(nw2 * d2[i]), vec, cur, tgt, i, r)
+            if nw2 * d2[i] < cut:
+                tmp[i] = base[i]
+            else:
+                tmp[i] = _rotated_distance(math.exp(nw2 * d2[i]), vec, cur, tgt, i, r)
     return pairwise_sum(tmp, 0, n) / n
 
 
 @jit
-def brent_bounded(mode, low, high, xatol, d2, vec, cur, tgt, tmp, r):
+def brent_bounded(mode, low, high, xatol, d2, vec, cur, tgt, base, tmp, r):
     """argmin of :func:`_cost` over the width in [low, high]: Brent's bounded method (golden section with
     parabolic steps, as scipy's ``minimize_scalar(method="bounded", options={"xatol": xatol})``, 500
     evaluations at most), then the bounds themselves if strictly better. ``high ≤ low`` gives ``high``."""
@@ -168,7 +178,7 @@ def brent_bounded(mode, low, high, xatol, d2, vec, cur, tgt, tmp, r):
     rat = 0.0
     e = 0.0
     x = xf
-    fx = _cost(mode, x, d2, vec, cur, tgt, tmp, r)
+    fx = _cost(mode, x, d2, vec, cur, tgt, base, tmp, r)
     num = 1
     ffulc = fx
     fnfc = fx
@@ -205,7 +215,7 @@ def brent_bounded(mode, low, high, xatol, d2, vec, cur, tgt, tmp, r):
             rat = golden_mean * e
         si = (1.0 if rat > 0.0 else (-1.0 if rat < 0.0 else 0.0)) + (1.0 if rat == 0.0 else 0.0)
         x = xf + si * max(abs(rat), tol1)
-        fu = _cost(mode, x, d2, vec, cur, tgt, tmp, r)
+        fu = _cost(mode, x, d2, vec, cur, tgt, base, tmp, r)
         num += 1
         if fu <= fx:
             if x >= xf:
@@ -231,9 +241,9 @@ def brent_bounded(mode, low, high, xatol, d2, vec, cur, tgt, tmp, r):
         if num >= 500:
             break
     best = xf
-    f_best = _cost(mode, best, d2, vec, cur, tgt, tmp, r)
+    f_best = _cost(mode, best, d2, vec, cur, tgt, base, tmp, r)
     for cand in (low, high):
-        f_cand = _cost(mode, cand, d2, vec, cur, tgt, tmp, r)
+        f_cand = _cost(mode, cand, d2, vec, cur, tgt, base, tmp, r)
         if f_cand < f_best:
             best, f_best = cand, f_cand
     return best
@@ -314,7 +324,7 @@ def greedy_fit(
                 dx, dy, dz = z[i, 0] - c0, z[i, 1] - c1, z[i, 2] - c2
                 d2[i] = dx * dx + dy * dy + dz * dz
             rho = brent_bounded(_TRANSLATION_COST, min(min_width, rho_max), rho_max, 1e-3 * rho_max,
-                                d2, vec, z, y_t, tmp, r)  # fmt: skip
+                                d2, vec, z, y_t, pos_err, tmp, r)  # fmt: skip
             nw2 = -rho * rho
             for i in range(n):
                 w = math.exp(nw2 * d2[i])
@@ -350,7 +360,7 @@ def greedy_fit(
                     dx, dy, dz = z[i, 0] - p0, z[i, 1] - p1, z[i, 2] - p2
                     d2[i] = dx * dx + dy * dy + dz * dz
                 sigma = brent_bounded(_ROTATION_COST, min(min_width, sigma_max), sigma_max, 1e-3 * sigma_max,
-                                      d2, vec, qc, tgt_q, tmp, r)  # fmt: skip
+                                      d2, vec, qc, tgt_q, rot_err, tmp, r)  # fmt: skip
                 nw2 = -sigma * sigma
                 for i in range(n):
                     _qexp_weighted(math.exp(nw2 * d2[i]), vec, r)
