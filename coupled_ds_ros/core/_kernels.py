@@ -74,6 +74,18 @@ def inverse_position(kind, center, vector, width, y, x_out, tol, max_iter):
 
     A translation step whose weight at the preimage is below exp(−``NEGLIGIBLE_EXPONENT``) is skipped.
     """
+    t_start = np.full(len(kind), -1.0)
+    inverse_position_from(kind, center, vector, width, y, x_out, tol, max_iter, t_start)
+
+
+@jit
+def inverse_position_from(kind, center, vector, width, y, x_out, tol, max_iter, t_start):
+    """:func:`inverse_position` with a first guess per step: translation step j is undone by solving
+    ``t = exp(−ρ² ‖a − t v‖²)``, ``a = x − c`` (the root t ∈ [0, 1] is the step's weight at the preimage)
+    by Newton's method from ``t_start[j]`` (from the weight at x, exp(−ρ² ‖a‖²), when negative),
+    safeguarded by bisection; the root is written back to ``t_start[j]`` (−1 for a skipped step). A
+    rollout passes the roots of its previous state: its next state is close, so Newton needs fewer
+    iterations. The result is the same root to the tolerance ``tol`` on the residual."""
     x0, x1, x2 = y[0], y[1], y[2]
     for j in range(len(kind) - 1, -1, -1):
         if kind[j] != 0:
@@ -86,9 +98,10 @@ def inverse_position(kind, center, vector, width, y, x_out, tol, max_iter):
         # The root t ∈ [0, 1] is the weight at the preimage, ≥ ‖a‖ − ‖v‖ from the centre: skip if negligible.
         gap = math.sqrt(aa) - math.sqrt(vv)
         if gap > 0.0 and w2 * gap * gap > NEGLIGIBLE_EXPONENT:
+            t_start[j] = -1.0
             continue
         av = ax * vx + ay * vy + az * vz
-        t = math.exp(-w2 * aa)
+        t = t_start[j] if 0.0 <= t_start[j] <= 1.0 else math.exp(-w2 * aa)
         lo, hi = 0.0, 1.0
         for _ in range(max_iter):
             e = math.exp(-w2 * (aa - 2.0 * t * av + t * t * vv))
@@ -101,6 +114,7 @@ def inverse_position(kind, center, vector, width, y, x_out, tol, max_iter):
                 hi = t
             t_new = t - f / (1.0 + 2.0 * w2 * e * (t * vv - av))
             t = t_new if lo < t_new < hi else 0.5 * (lo + hi)
+        t_start[j] = t
         x0 -= t * vx
         x1 -= t * vy
         x2 -= t * vz
@@ -197,6 +211,19 @@ def ds_twist(
     ``Φ1⁻¹(x_b)`` to ``x``.
     """
     inverse_position(k1, c1, v1, w1, x_b, x, 1e-14, 60)
+    twist_at_latent(q_b, k1, c1, v1, w1, k2, c2, v2, w2, P, v_lat, r0_l1, beta, max_feedback, hysteresis, e_prev,
+                    out, e_out, x)
+
+
+@jit
+def twist_at_latent(
+    q_b,
+    k1, c1, v1, w1,
+    k2, c2, v2, w2,
+    P, v_lat, r0_l1, beta, max_feedback, hysteresis, e_prev,
+    out, e_out, x,
+):  # fmt: skip
+    """:func:`ds_twist` after its first step: ``x`` already holds the latent position ``Φ1⁻¹(x_b)`` (m)."""
     y = np.empty(3)
     g1 = np.empty(4)
     Jh1 = np.empty((3, 3))
@@ -317,12 +344,14 @@ def rollout(
     qb = np.empty(4)
     half = np.empty(3)
     x_lat = np.empty(3)
+    t_roots = np.empty(len(k1))  # the inverse's roots at the previous state (inverse_position_from)
     for m in range(M):
         for i in range(3):
             xb[i] = x0[m, i]
         for i in range(4):
             qb[i] = q0[m, i]
         e_prev[0], e_prev[1], e_prev[2], e_prev[3] = 1.0, 0.0, 0.0, 0.0
+        t_roots[:] = -1.0  # no previous state: Newton starts from the weights at x
         first = True
         n_done[m] = -1
         for step in range(n_steps + 1):
@@ -333,12 +362,13 @@ def rollout(
             if n_done[m] < 0 and _at_attractor(xb, qb, tol_pos, tol_rot):
                 n_done[m] = step
             if step == n_steps or n_done[m] >= 0:
-                inverse_position(k1, c1, v1, w1, xb, x_lat, 1e-14, 60)
+                inverse_position_from(k1, c1, v1, w1, xb, x_lat, 1e-14, 60, t_roots)
                 V[m, step] = x_lat[0] * x_lat[0] + x_lat[1] * x_lat[1] + x_lat[2] * x_lat[2]
                 break  # converged (the state is held below) or at the end
             # The first tick has no history: take the canonical side, then keep hysteresis.
-            ds_twist(xb, qb, k1, c1, v1, w1, k2, c2, v2, w2, P, v_lat, r0_l1, beta, max_feedback,
-                     -1.0 if first else hysteresis, e_prev, tw, e_out, x_lat)
+            inverse_position_from(k1, c1, v1, w1, xb, x_lat, 1e-14, 60, t_roots)
+            twist_at_latent(qb, k1, c1, v1, w1, k2, c2, v2, w2, P, v_lat, r0_l1, beta, max_feedback,
+                            -1.0 if first else hysteresis, e_prev, tw, e_out, x_lat)
             V[m, step] = x_lat[0] * x_lat[0] + x_lat[1] * x_lat[1] + x_lat[2] * x_lat[2]
             first = False
             for i in range(4):
@@ -383,6 +413,7 @@ def rollout_peaks(
     q_old = np.empty(4)
     half = np.empty(3)
     x_lat = np.empty(3)
+    t_roots = np.empty(len(k1))  # the inverse's roots at the previous state (inverse_position_from)
     for m in range(M):
         v_max[m] = 0.0
         w_max[m] = 0.0
@@ -394,6 +425,7 @@ def rollout_peaks(
         for i in range(4):
             qb[i] = q0[m, i]
         e_prev[0], e_prev[1], e_prev[2], e_prev[3] = 1.0, 0.0, 0.0, 0.0
+        t_roots[:] = -1.0  # no previous state: Newton starts from the weights at x
         first = True
         failed = False
         total = 0.0
@@ -408,8 +440,9 @@ def rollout_peaks(
                     total += (n_steps - step) * (w_held / dt)
                     w_max[m] = max(w_max[m], w_held / dt)
                 break
-            ds_twist(xb, qb, k1, c1, v1, w1, k2, c2, v2, w2, P, v_lat, r0_l1, beta, max_feedback,
-                     -1.0 if first else hysteresis, e_prev, tw, e_out, x_lat)
+            inverse_position_from(k1, c1, v1, w1, xb, x_lat, 1e-14, 60, t_roots)
+            twist_at_latent(qb, k1, c1, v1, w1, k2, c2, v2, w2, P, v_lat, r0_l1, beta, max_feedback,
+                            -1.0 if first else hysteresis, e_prev, tw, e_out, x_lat)
             first = False
             for i in range(4):
                 e_prev[i] = e_out[i]

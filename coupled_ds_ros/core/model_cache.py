@@ -26,8 +26,7 @@ __all__ = ["cache_key", "default_cache_dir", "fit_cached"]
 
 #: the modules whose code decides the fitted model (their source is part of the key)
 _FIT_MODULES = ("coupled_ds.py", "diffeomorphism.py", "_kernels.py", "greedy_fit_kernel.py", "demonstration.py",
-                "quaternion.py",
-                "model_io.py")
+                "quaternion.py", "model_io.py")
 
 
 def default_cache_dir() -> Path:
