@@ -21,7 +21,7 @@ import numpy as np
 
 from coupled_ds_ros.core._kernels import HAVE_NUMBA, NEGLIGIBLE_EXPONENT, jit
 
-__all__ = ["HAVE_KERNEL", "brent_bounded", "greedy_fit", "pairwise_sum", "warm"]
+__all__ = ["HAVE_KERNEL", "brent_bounded", "greedy_fit", "pairwise_sum"]
 
 HAVE_KERNEL = HAVE_NUMBA
 
@@ -376,10 +376,3 @@ def greedy_fit(
                 n_steps += 1
     return n_steps, n_hist, done_iterations
 
-
-def warm() -> None:
-    """Compile :func:`greedy_fit` (or load it from numba's cache) on a tiny problem."""
-    z = np.array([[1.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.0, 0.0]])
-    q = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (3, 1))
-    greedy_fit(z.copy(), z + 0.01, q.copy(), q.copy(), True, 1, 0.5, 0.9, 0.9, 2e-4, 2e-3, 12.0, 0.25, 30.0,
-               np.zeros(2, dtype=np.int64), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros(2), np.zeros((2, 2)))
