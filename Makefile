@@ -26,11 +26,12 @@ ENV_VARS := AMENT_PREFIX_PATH RMW_IMPLEMENTATION ROS_AUTOMATIC_DISCOVERY_RANGE R
 
 setup: $(STAMP)
 
-$(STAMP): requirements.txt benchmarks/requirements.txt requirements-dev.txt setup.py package.xml \
-	$(wildcard interfaces/*/msg/*.msg)
+$(STAMP): requirements.txt requirements-models.txt benchmarks/requirements.txt requirements-dev.txt setup.py \
+	package.xml $(wildcard interfaces/*/msg/*.msg)
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip 'setuptools<80' wheel
 	$(PY) -m pip install -q -r requirements.txt -r benchmarks/requirements.txt -r requirements-dev.txt
+	$(PY) -m pip install -q --no-deps --require-hashes -r requirements-models.txt
 	$(PY) -m pip install -q --no-build-isolation --no-deps -e .
 	$(PY) scripts/ament_dev_install.py $(VENV)
 	# ros2cli and launch from their Jazzy sources (not on PyPI), where ../shared has them (dev machines, CI)
