@@ -1,6 +1,8 @@
 """The grasp in contact physics (MuJoCo): scene, physics world, carried bottle, pushes, outcome, trials.
 
 - :mod:`.scene`: the MJCF, generated from the package's own ``urdf/ur5e.urdf`` (nothing downloaded).
+- :mod:`.menagerie`: MuJoCo Menagerie's UR5e + Robotiq 2F-85 (pinned wheel) with the same velocity interface;
+  not yet what the trials run (docs/physics_models.md).
 - :mod:`.world`: :class:`~.world.PhysicsWorld`, the UR5e behind a velocity/position interface, the
   2F-85, the bottle, the person's hand, pushes, the Vicon view of the bottle.
 - :mod:`.carry`: the hand's path (pick up, carry, put down, let go).
