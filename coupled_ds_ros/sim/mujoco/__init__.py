@@ -3,6 +3,7 @@
 - :mod:`.scene`: the MJCF, generated from the package's own ``urdf/ur5e.urdf`` (nothing downloaded).
 - :mod:`.menagerie`: MuJoCo Menagerie's UR5e + Robotiq 2F-85 (pinned wheel) with the same velocity interface;
   not yet what the trials run (docs/physics_models.md).
+- :mod:`.robotiq_registers`: the 2F-85 registers (POS, SPE, FOR, GTO → OBJ) on the Menagerie 2F-85's actuator.
 - :mod:`.world`: :class:`~.world.PhysicsWorld`, the UR5e behind a velocity/position interface, the
   2F-85, the bottle, the person's hand, pushes, the Vicon view of the bottle.
 - :mod:`.carry`: the hand's path (pick up, carry, put down, let go).
