@@ -86,7 +86,15 @@ def test_stale_end_effector_pose_gives_zeros_in_exactly_the_cycle_past_the_timeo
         assert out.state is State.TRACKING and np.linalg.norm(out.twist_base) > 0, t
         t = round(t + DT, 9)
     out = ctrl.step(t)
-    assert out.state is State.STALE_INPUT and "end-effector" in out.reason
+    assert out.state is State.STALE_INPUT and out.reason == f"end-effector pose older than {timeout} s"
+    assert np.all(out.twist_base == 0.0)
+
+
+def test_no_end_effector_pose_yet_is_said_apart_from_a_stale_one(default_ds):
+    ctrl = DsController(default_ds, DsConfig())
+    ctrl.on_target(0.0, "base_link", P_G, Q_G)
+    out = ctrl.step(0.0)
+    assert out.state is State.STALE_INPUT and out.reason == "no end-effector pose received yet"
     assert np.all(out.twist_base == 0.0)
 
 

@@ -23,9 +23,9 @@ the stand-off go or snaps it back 5 cm in the middle of the final approach.
 
 Inputs are checked on arrival with the package's one input policy (:mod:`coupled_ds_ros.control.inputs`):
 frame ``base_frame``, finite, unit quaternion. Freshness is judged on the caller's clock (``now_s``, s):
-a target or end-effector pose older than its timeout gives a zero twist and STALE_INPUT, no target yet
-WAITING_FOR_TARGET, a non-finite DS output or an evaluation error FAULT with zeros (the next good
-tick recovers). The caller owns the clock: tests drive it by hand.
+a target or end-effector pose older than its timeout gives a zero twist and STALE_INPUT (no end-effector
+pose yet: STALE_INPUT, saying so), no target yet WAITING_FOR_TARGET, a non-finite DS output or an
+evaluation error FAULT with zeros (the next good tick recovers). The caller owns the clock: tests drive it by hand.
 """
 
 from __future__ import annotations
@@ -240,7 +240,9 @@ class DsController:
             return self._hold(State.WAITING_FOR_TARGET, "no target received yet")
         if not is_fresh(self._target_rx_s, now_s, c.target_timeout_s):
             return self._hold(State.STALE_INPUT, f"target older than {c.target_timeout_s} s")
-        if self._ee is None or not is_fresh(self._ee_rx_s, now_s, c.ee_pose_timeout_s):
+        if self._ee is None:  # (the IK publishes it once it has joint states: not yet "too old")
+            return self._hold(State.STALE_INPUT, "no end-effector pose received yet")
+        if not is_fresh(self._ee_rx_s, now_s, c.ee_pose_timeout_s):
             return self._hold(State.STALE_INPUT, f"end-effector pose older than {c.ee_pose_timeout_s} s")
         p_G, q_G = self._target
         p_E, q_E = self._ee
