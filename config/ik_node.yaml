@@ -92,10 +92,10 @@
     workspace_base_radius_m: 0.1
     # keep the elbow, forearm and wrist housings above the table top (workspace_min_xyz z), not only the TCP: their downward joint motion is scaled away near it (a folded arm hit the table with full torque in the physics trials otherwise)
     link_clearance_enabled: true
-    # lowest allowed height of a link housing's surface above the table top (with link_clearance_margin_m 5 mm: a grasp 9 cm above the table puts wrist 2's housing 3 cm above it, and on the way there, turning, 8 mm; a zone reaching higher (1 cm + 1 cm, 2 cm + 3 cm) held grasp_sim's paper and occluded approaches short of the grasp) [m]
+    # lowest allowed height of a link housing's surface above the table top (a grasp 9 cm above the table puts wrist 2's housing 3 cm above it, and on the way there, turning, 8 mm) [m]
     link_clearance_m: 0.005
-    # a link's downward motion slows to zero over this distance above link_clearance_m [m]
-    link_clearance_margin_m: 0.005
+    # the band above link_clearance_m in which a link's downward speed is limited to what it can brake from at half joint_accel_limit_rad_s2 before the clearance (sqrt(a |dz/dq| (h - clearance))), so the command never steps; it must hold the braking distance of the fastest descent, v^2 / (a |dz/dq|) (15 cm: a joint at 1.5 rad/s moving a housing 0.6 m/rad) [m]
+    link_clearance_margin_m: 0.15
     # how to close the gripper
     gripper_backend: topic
     # socket backend: address of the UR controller running the Robotiq URCap

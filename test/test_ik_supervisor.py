@@ -717,28 +717,65 @@ def _shoulder_down_twist(kin, q):
     return kin.jacobian(q) @ qdot
 
 
-def test_link_clearance_scales_only_the_downward_motion_of_low_links(kin):
+def _height_gradient(lc, q: np.ndarray) -> np.ndarray:
+    """∂h/∂q of every point (n_points, 6) by central differences (m/rad): the a of the module docstring."""
+    eps = 1e-6
+    return np.array([(lc.heights_m(q + eps * e) - lc.heights_m(q - eps * e)) / (2 * eps) for e in np.eye(6)]).T
+
+
+def _brake_floor(lc, h: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """The lowest allowed downward rate of each point, m/s: −√(ā ‖a‖ max(h − clearance, 0)) (braking at ā/2)."""
+    return -np.sqrt(lc.joint_accel_limit_rad_s2 * np.linalg.norm(a, axis=1) * np.maximum(h - lc.clearance_m, 0.0))
+
+
+def test_link_clearance_limits_a_low_link_to_the_downward_speed_it_can_brake_from(kin):
     from coupled_ds_ros.control.link_clearance import LinkClearance
 
     lc = LinkClearance(kin, table_z_m=0.0, clearance_m=0.02, margin_m=0.03)
     assert lc.points == 9
     h = lc.heights_m(Q_FOLDED)
-    assert 0.02 < h.min() < 0.05  # the elbow housing, inside the margin
-    down = np.array([0.0, -0.3, 0.0, 0.0, 0.0, 0.0])
-    limited = lc.limit(Q_FOLDED, down)
-    assert lc.limited_points >= 1
-    eps = 1e-4  # finite difference of the heights along the commanded motion
-    rate_before = (lc.heights_m(Q_FOLDED + eps * down) - h) / eps
-    rate_after = (lc.heights_m(Q_FOLDED + eps * limited) - h) / eps
-    keep = (h.min() - 0.02) / 0.03
     i = int(np.argmin(h))
-    assert rate_before[i] < -0.05  # the command drove the elbow down
-    assert rate_after[i] == pytest.approx(keep * rate_before[i], abs=2e-3)  # scaled by the distance left
-    up = lc.limit(Q_FOLDED, -down)  # lifting the upper arm is never touched
-    np.testing.assert_array_equal(up, -down)
+    assert 0.02 < h[i] < 0.05  # the elbow housing, inside the band
+    a = _height_gradient(lc, Q_FOLDED)
+    floor = _brake_floor(lc, h, a)[i]
+    fast = np.array([0.0, -1.5, 0.0, 0.0, 0.0, 0.0])  # drives the elbow down faster than it can brake from
+    assert a[i] @ fast < floor
+    limited = lc.limit(Q_FOLDED, fast)
+    assert lc.limited_points >= 1
+    assert a[i] @ limited == pytest.approx(floor, abs=1e-6)  # exactly the braking speed, no slower
+    slow = 0.5 * floor / (a[i] @ fast) * fast  # half the braking speed: untouched (a slow descent goes on)
+    np.testing.assert_array_equal(lc.limit(Q_FOLDED, slow), slow)
+    assert lc.limited_points == 0
+    up = lc.limit(Q_FOLDED, -fast)  # lifting the upper arm is never touched
+    np.testing.assert_array_equal(up, -fast)
     assert lc.limited_points == 0
     high = np.array([0.0, -1.55, 1.64, -1.67, -1.57, 0.0])  # every link far above the table
-    np.testing.assert_array_equal(lc.limit(high, down), down)
+    np.testing.assert_array_equal(lc.limit(high, fast), fast)
+    # the braking budget is half the acceleration limit: a quarter of it, half the speed
+    quarter = LinkClearance(kin, table_z_m=0.0, clearance_m=0.02, margin_m=0.03, joint_accel_limit_rad_s2=2.5)
+    assert a[i] @ quarter.limit(Q_FOLDED, fast) == pytest.approx(0.5 * floor, abs=1e-6)
+
+
+def test_a_link_braked_by_the_clearance_decelerates_within_the_acceleration_limit_and_stops_above_it(kin):
+    """Integrate a link driven straight down at the joint speed limit: the command along its descent never
+    changes faster than the acceleration limit, and the link comes to rest at the clearance, not below it."""
+    from coupled_ds_ros.control.link_clearance import LinkClearance, LinkPoint
+
+    lc = LinkClearance(kin, clearance_m=0.02, margin_m=0.15,
+                       points=(LinkPoint("upper_arm_link", (-0.425, 0.0, 0.04), 0.06),))
+    q = np.array(Q_FOLDED, dtype=float)
+    q[1] += 0.15  # the elbow housing higher up: it enters the band from above
+    wanted = np.array([0.0, -1.5, 0.0, 0.0, 0.0, 0.0])
+    dt, prev, lowest = 0.002, None, np.inf
+    for _ in range(1500):
+        qdot = lc.limit(q, wanted)
+        if prev is not None:
+            # ā/2 along the descent; up to ā in the last step, where the discrete profile meets zero
+            assert np.abs(qdot - prev).max() <= lc.joint_accel_limit_rad_s2 * dt + 1e-9
+        prev = qdot
+        q = q + qdot * dt
+        lowest = min(lowest, float(lc.heights_m(q)[0]))
+    assert lc.clearance_m - 1e-4 <= lowest <= lc.clearance_m + 2e-3
 
 
 @pytest.mark.parametrize("enabled", [True, False])
@@ -850,10 +887,13 @@ def test_link_clearance_settings_points_and_their_checks(kin):
     from coupled_ds_ros.control.link_clearance import LinkClearance, LinkPoint
 
     lc = LinkClearance(kin)
-    assert (lc.table_z_m, lc.clearance_m, lc.margin_m) == (0.0, 0.005, 0.005)
+    assert (lc.table_z_m, lc.clearance_m, lc.margin_m, lc.joint_accel_limit_rad_s2) == (0.0, 0.005, 0.15, 10.0)
     for margin in (0.0, -0.01):
         with pytest.raises(ValueError, match=f"^link clearance margin_m must be > 0 m, got {margin}$"):
             LinkClearance(kin, margin_m=margin)
+    for accel in (0.0, -1.0):
+        with pytest.raises(ValueError, match=f"^link clearance joint_accel_limit_rad_s2 must be > 0 rad/s², got {accel}$"):  # noqa: E501
+            LinkClearance(kin, joint_accel_limit_rad_s2=accel)
     # a point on a link the model lacks is skipped, the ones after it are kept; integer offsets are metres too
     points = (LinkPoint("no_such_link", (0.0, 0.0, 0.0), 0.05), LinkPoint("wrist_1_link", (0, 0, 0), 0.045))
     one = LinkClearance(kin, points=points)
@@ -871,19 +911,19 @@ def test_link_clearance_counts_the_points_it_limited_and_reports_the_lowest(kin)
     down = [0, -1, 0, 0, 0, 0]  # integers: a list as a caller might pass it
     np.testing.assert_array_equal(lc.limit(high, down), down)
     assert lc.limited_points == 0 and lc.lowest_m == pytest.approx(lc.heights_m(high).min())
-    # elbow housing and forearm both low, both driven down: two points limited, each to its own keep factor
+    # elbow housing and forearm both low, both driven down fast: two points limited, each to its own floor
     q = np.array([-0.95, -3.28, 3.36, 2.29, 0.57, -3.68])
-    qdot = [-1, -1, 1, 0, 0, 0]
+    qdot = [-3, -3, 3, 0, 0, 0]
     limited = lc.limit(q, qdot)
     h = lc.heights_m(q)
-    assert lc.limited_points == 2 and lc.lowest_m == pytest.approx(h.min())
-    eps = 1e-6
-    rate_before = (lc.heights_m(q + eps * np.asarray(qdot, float)) - h) / eps
-    rate_after = (lc.heights_m(q + eps * limited) - h) / eps
-    keep = np.clip((h - 0.02) / 0.03, 0.0, 1.0)
-    descending = (h < 0.05) & (rate_before < 0)
-    assert np.all(rate_after[descending] >= keep[descending] * rate_before[descending] - 1e-3)
-    assert np.any(rate_after[descending] < -1e-3)  # slowed, not stopped: they are above the clearance
+    assert lc.lowest_m == pytest.approx(h.min())
+    a = _height_gradient(lc, q)
+    rate_before, rate_after = a @ np.asarray(qdot, float), a @ limited
+    floor = _brake_floor(lc, h, a)
+    low, too_fast = h < 0.05, rate_before < floor
+    assert (low & too_fast).sum() >= 2 and lc.limited_points >= 2
+    assert np.all(rate_after[low] >= floor[low] - 1e-6)  # every low point within its floor after both passes
+    assert np.any(rate_after[low & too_fast] < -1e-3)  # slowed, not stopped: they are above the clearance
     np.testing.assert_allclose(lc.limit(q.tolist(), qdot), limited)  # a list of positions works as well
 
 
@@ -1044,11 +1084,11 @@ def test_link_heights_are_above_the_table_plane_and_integer_joint_positions_work
     on_floor = LinkClearance(kin, table_z_m=0.0, clearance_m=0.02, margin_m=0.03)
     raised = LinkClearance(kin, table_z_m=0.12, clearance_m=0.02, margin_m=0.03)
     np.testing.assert_allclose(raised.heights_m(q_int), on_floor.heights_m(np.array(q_int, float)) - 0.12)
-    down = [0.0, -0.5, 0.0, 0.0, 0.0, 0.0]
+    down = [0.0, -3.0, 0.0, 0.0, 0.0, 0.0]
     limited = raised.limit(q_int, down)
     assert raised.limited_points >= 1
     np.testing.assert_allclose(limited, raised.limit(np.array(q_int, float), down))
-    # one point only, and it is low: its downward motion is scaled
+    # one point only, and it is low: its downward motion is limited
     elbow = LinkClearance(kin, clearance_m=0.02, margin_m=0.03,
                           points=(LinkPoint("upper_arm_link", (-0.425, 0.0, 0.04), 0.06),))
     assert elbow.points == 1 and elbow.heights_m(Q_FOLDED)[0] < 0.05
@@ -1273,16 +1313,16 @@ def test_under_link_clearance_the_acceleration_limit_goes_on_from_the_command_se
 
 def _clearance_by_the_docstring(lc, q, qdot):
     """LinkClearance.limit as its module docstring has it, on finite-difference height rates: for each point
-    below clearance + margin moving down, the smallest change of q̇ that scales its downward rate by keep;
-    two passes over the points."""
-    eps = 1e-6
+    below clearance + margin moving down, the smallest change of q̇ that keeps its downward rate within
+    −√(ā ‖a‖ (h − clearance)); two passes over the points."""
     h = lc.heights_m(q)
-    rates = np.array([(lc.heights_m(q + eps * e) - lc.heights_m(q - eps * e)) / (2 * eps) for e in np.eye(6)]).T
+    rates = _height_gradient(lc, q)
+    floors = _brake_floor(lc, h, rates)
     rows = []
     for i in np.flatnonzero(h < lc.clearance_m + lc.margin_m):
         a = rates[i]
         if a @ qdot < 0.0:
-            rows.append((a, min(max((h[i] - lc.clearance_m) / lc.margin_m, 0.0), 1.0) * (a @ qdot)))
+            rows.append((a, floors[i]))
     out = np.array(qdot, dtype=float)
     for _ in range(2):
         for a, floor in rows:
@@ -1291,19 +1331,20 @@ def _clearance_by_the_docstring(lc, q, qdot):
     return out
 
 
-@pytest.mark.parametrize("q, qdot", [
-    ([0.574, -1.685, 0.212, -0.641, 1.765, -2.495], [-0.632, -1.614, -0.679, 1.59, -1.056, -1.868]),
-    ([-0.199, -1.501, -2.19, 0.269, 2.687, 1.797], [0.207, 1.799, -2.436, -2.363, -0.671, -0.402]),
+@pytest.mark.parametrize("q, qdot, at_least", [
+    ([0.574, -1.685, 0.212, -0.641, 1.765, -2.495], [-0.632, -1.614, -0.679, 1.59, -1.056, -1.868], 1),
+    ([-0.199, -1.501, -2.19, 0.269, 2.687, 1.797], [0.207, 1.799, -2.436, -2.363, -0.671, -0.402], 2),
     # the upper arm neither rises nor falls (shoulder still): it is not held level by the others' corrections
-    ([-0.085, -1.447, -2.033, -1.992, -2.742, 0.127], [0.0, 0.0, -2.213, -0.325, -1.231, -0.4]),
+    ([-0.085, -1.447, -2.033, -1.992, -2.742, 0.127], [0.0, 0.0, -2.213, -0.325, -1.231, -0.4], 2),
 ])  # fmt: skip
-def test_link_clearance_makes_two_passes_over_the_points_moving_down_only(kin, q, qdot):
+def test_link_clearance_makes_two_passes_over_the_points_moving_down_only(kin, q, qdot, at_least):
     from coupled_ds_ros.control.link_clearance import LinkClearance
 
-    lc = LinkClearance(kin, table_z_m=0.0, clearance_m=0.0, margin_m=1.0)  # every point within 1 m is low
+    # every point within 1 m is low, and brakes at 0.05 rad/s²: most of those moving down are limited
+    lc = LinkClearance(kin, table_z_m=0.0, clearance_m=0.0, margin_m=1.0, joint_accel_limit_rad_s2=0.1)
     q, qdot = np.array(q), np.array(qdot)
     limited = lc.limit(q, qdot)
-    assert lc.limited_points >= 2
+    assert lc.limited_points >= at_least
     np.testing.assert_allclose(limited, _clearance_by_the_docstring(lc, q, qdot), rtol=0.0, atol=1e-6)
 
 

@@ -172,7 +172,7 @@ class IkSupervisor:
         self.kinematics = kinematics
         self.controller = DlsIkController(kinematics, dls or DlsConfig())
         self.workspace = workspace or Workspace()
-        self.clearance = _link_clearance(kinematics, self.workspace)
+        self.clearance = _link_clearance(kinematics, self.workspace, self.controller.config)
         self.gripper = AsyncGripper(gripper or NullGripper())
         names = list(command_names or kinematics.joint_names)
         if sorted(names) != sorted(kinematics.joint_names):
@@ -718,8 +718,9 @@ class IkSupervisor:
     def reconfigure(self, config: IkConfig, dls: DlsConfig, workspace: Workspace) -> None:
         """New settings (a parameter change); the command carries on without a jump."""
         self.config = config
-        if workspace != self.workspace:
-            self.clearance = _link_clearance(self.kinematics, workspace)
+        accel_changed = dls.joint_accel_limit_rad_s2 != self.controller.config.joint_accel_limit_rad_s2
+        if workspace != self.workspace or accel_changed:  # (the clearance brakes within the acceleration limit)
+            self.clearance = _link_clearance(self.kinematics, workspace, dls)
         self.workspace = workspace
         m = self.monitor
         m.position_tolerance_m = config.grasp_position_tolerance_m
@@ -752,9 +753,11 @@ class IkSupervisor:
         self.gripper.shutdown()
 
 
-def _link_clearance(kinematics: ArmKinematics, workspace: Workspace) -> LinkClearance | None:
-    """The links' table clearance of ``workspace`` (None when off or the model has none of the links)."""
+def _link_clearance(kinematics: ArmKinematics, workspace: Workspace, dls: DlsConfig) -> LinkClearance | None:
+    """The links' table clearance of ``workspace``, braking within ``dls``'s acceleration limit (None when off
+    or the model has none of the links)."""
     if not (workspace.enabled and workspace.link_clearance_enabled):
         return None
-    clearance = LinkClearance(kinematics, workspace.table_z_m, workspace.link_clearance_m, workspace.link_margin_m)
+    clearance = LinkClearance(kinematics, workspace.table_z_m, workspace.link_clearance_m, workspace.link_margin_m,
+                              joint_accel_limit_rad_s2=dls.joint_accel_limit_rad_s2)
     return clearance if clearance.points else None

@@ -7,10 +7,19 @@ the forearm and the wrists can still reach it: in physics the arm folded (should
 point in a link frame with the radius of the link's housing there (:data:`UR5E_LINK_POINTS`, the outer
 dimensions of the UR5e drawing, the same as the MuJoCo scene's shapes) — the height of its lowest
 surface point above the table plane ``z = table_z_m`` of the base frame is ``h = z − radius − table_z``.
-Below ``clearance_m + margin_m`` the joint-velocity component that moves the point **down** is scaled by
-``clip((h − clearance_m) / margin_m, 0, 1)``: with ``a = ∂z/∂q`` (the z row of the point's Jacobian, base
-frame, m per rad), ``q̇ ← q̇ − (1 − keep) (a·q̇ / a·a) a`` (the smallest change of q̇ that does it); motion
-along or away from the table is untouched, so a point never goes further down than ``clearance_m``.
+Below ``clearance_m + margin_m`` its downward speed is limited to what it can still brake from before
+``clearance_m`` at half the joint acceleration limit ``ā``: with ``a = ∂z/∂q`` (the z row of the point's
+Jacobian, base frame, m per rad), ``a·q̇ ≥ −√(ā ‖a‖ max(h − clearance_m, 0))``, by the smallest change of q̇
+that does it, ``q̇ ← q̇ + ((floor − a·q̇) / a·a) a``. Why this profile: its deceleration is ``ā ‖a‖ / 2`` at
+the point, ``ā/2`` along ``a/‖a‖`` in joint space; the IK's own change of command (within ``ā``, before
+this) takes the other half, so the command sent changes within about ``ā``. (A linear scaling over a thin
+band, which this replaced, braked a point coming down at 0.2 m/s at ~8 m/s² and stepped the joint command
+by up to 0.3 rad/s in one cycle; with the whole of ``ā`` for the braking, the command changed up to 30 %
+faster than ``ā`` over 0.1 s; with half, within 1 %: the fault suite's joint-limit and singular starts.)
+A slow descent is not slowed until it is near the clearance. Motion along or away from the table is
+untouched, so a point never goes further down than ``clearance_m``; ``margin_m`` must hold the braking
+distance of the fastest descent, ``v²/(ā ‖a‖)`` (15 cm: a joint at its 1.5 rad/s moving a point 0.6 m per
+rad, at 10 rad/s²), or the limit starts with a step.
 Two passes over the points (a correction for one can move another down a little). The TCP then does not
 follow the commanded twist exactly: that is the point (the follow monitor judges what is left).
 
@@ -23,6 +32,7 @@ Units: m, rad, rad/s; heights in the robot base frame (z up).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,15 +73,21 @@ class LinkClearance:
         kinematics: the arm model (its Pinocchio model is copied; points on links it lacks are skipped).
         table_z_m: height of the table plane in the base frame, m.
         clearance_m: the lowest allowed height of a link's surface above the table, m.
-        margin_m: downward motion slows to zero over this distance above the clearance, m (> 0).
+        margin_m: the band above the clearance in which downward motion is limited, m (> 0).
+        joint_accel_limit_rad_s2: the IK's joint acceleration limit ā, rad/s² (> 0): half of it brakes.
         points: the collision points.
     """
 
     def __init__(self, kinematics: ArmKinematics, table_z_m: float = 0.0, clearance_m: float = 0.005,
-                 margin_m: float = 0.005, points: tuple[LinkPoint, ...] = UR5E_LINK_POINTS) -> None:
+                 margin_m: float = 0.15, points: tuple[LinkPoint, ...] = UR5E_LINK_POINTS,
+                 joint_accel_limit_rad_s2: float = 10.0) -> None:
         if not margin_m > 0.0:
             raise ValueError(f"link clearance margin_m must be > 0 m, got {margin_m}")
+        if not joint_accel_limit_rad_s2 > 0.0:
+            raise ValueError(
+                f"link clearance joint_accel_limit_rad_s2 must be > 0 rad/s², got {joint_accel_limit_rad_s2}")
         self.table_z_m, self.clearance_m, self.margin_m = float(table_z_m), float(clearance_m), float(margin_m)
+        self.joint_accel_limit_rad_s2 = float(joint_accel_limit_rad_s2)
         model = pin.Model(kinematics.model)
         self._frames: list[int] = []
         self._radii: list[float] = []
@@ -125,14 +141,14 @@ class LinkClearance:
         if low.size == 0:
             return qdot
         pin.computeJointJacobians(self.model, self.data, np.asarray(q_rad, dtype=float))
-        rows = []  # (a = ∂z/∂q, a·a, the lowest allowed a·q̇: the commanded downward speed × keep)
+        rows = []  # (a = ∂z/∂q, a·a, the lowest allowed a·q̇: minus the speed it can brake from in time)
+        two_b = self.joint_accel_limit_rad_s2  # 2 × (ā/2): half the budget, the IK's own change takes the rest
         for i in low:
             J = pin.getFrameJacobian(self.model, self.data, self._frames[i], pin.LOCAL_WORLD_ALIGNED)
             a = self._R_bw[2] @ J[:3]
             aa, down = float(a @ a), float(a @ qdot)
             if down < 0.0 and aa > 1e-12:
-                keep = min(max((h[i] - self.clearance_m) / self.margin_m, 0.0), 1.0)
-                rows.append((a, aa, keep * down))
+                rows.append((a, aa, -math.sqrt(two_b * math.sqrt(aa) * max(h[i] - self.clearance_m, 0.0))))
         limited = set()
         for _ in range(2):
             for k, (a, aa, floor) in enumerate(rows):

@@ -41,12 +41,12 @@ class Workspace:
     #: the TCP stays this far from the base's z axis (m; 0 turns the face off)
     base_radius_m: float = 0.1
     #: the links (elbow, forearm, wrists) stay this far above the table plane ``table_z_m``, their downward
-    #: motion slowing to zero over ``link_margin_m`` above it (:mod:`coupled_ds_ros.control.link_clearance`);
+    #: motion braked within ``link_margin_m`` above it (:mod:`coupled_ds_ros.control.link_clearance`);
     #: on with ``link_clearance_enabled`` (and ``enabled``), as ik_node's parameters of those names (the same
     #: defaults). m.
     link_clearance_enabled: bool = True
     link_clearance_m: float = 0.005
-    link_margin_m: float = 0.005
+    link_margin_m: float = 0.15
 
     def __post_init__(self) -> None:
         empty = [f"{axis}: min {lo} m ≥ max {hi} m" for axis, lo, hi in (
