@@ -845,6 +845,9 @@ def catalogue() -> list[Case]:
         Case("kill_ik_node", "Processes", processes.kill_ik_node_case, quick=True, in_process=False),
         *(Case(f"kill_ds_node_ik_starved_{round(share * 100)}", "Processes",
                processes.starved_kill_ds_node_case(share), in_process=False) for share in (0.4, 0.2)),
+        *(Case(f"vicon_stale_{'controller' if composed else 'ik'}_starved_{round(share * 100)}", "Processes",
+               processes.starved_vicon_stale_case(share, composed), in_process=False)
+          for composed in (False, True) for share in (0.4, 0.2)),
     ]
     from faults import untrusted
 

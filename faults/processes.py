@@ -5,6 +5,10 @@
 - :func:`starved_kill_ds_node_case`: the same with ik_node given a fraction of the wall clock
   (:class:`Starver`: SIGSTOP / SIGCONT in a duty cycle, as on a robot PC whose cores are taken): the stop
   must still end within ``command_timeout_s + max_stop_time_s`` of wall time, by the arm's stamps.
+- :func:`starved_vicon_stale_case`: the Vicon goes silent (fake_vicon SIGKILLed) while ik_node, or the
+  composed grasp_controller, is starved: the arm stops within the DS's target timeout + the ramp, by its
+  stamps, the TCP's travel within the DS's speed limit over that time.
+- Every process case here checks that the commands ramp (:func:`check_ramps`).
 - :func:`kill_ik_node_case`: SIGTERM ik_node mid-motion → zeros published before it exits (the
   shutdown path); restart it; SIGKILL it mid-motion → nothing can publish zeros: the simulated
   forward velocity controller keeps the last command until ur5e_sim's ``command_watchdog_s``. The
@@ -13,6 +17,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import subprocess
@@ -31,10 +36,18 @@ from rclpy.context import Context
 from coupled_ds_ros.core.coupled_ds import CoupledDS
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES, ArmKinematics
 from faults.cases import CYCLE_S, IK_STOP_RAMP_S, SLACK_S, Outcome
-from faults.recorder import Recorder
+from faults.recorder import RAMP_SLACK_S, Recorder
 
 RATE_HZ = 250.0
 IK_COMMAND_TIMEOUT_S = 0.1
+IK_ACCEL_LIMIT_RAD_S2 = 10.0  # ik_node's joint_accel_limit_rad_s2 default (these runs do not change it)
+#: ds_node's target_timeout_s (its default): the DS holds still once the target is this old
+DS_TARGET_TIMEOUT_S = 0.25
+#: the DS's linear speed limit (m/s, ds_node's max_linear_speed_m_s default): the TCP moves no faster
+DS_MAX_LINEAR_M_S = 0.25
+#: the starved cases inject their fault while some joint is commanded at least this fast (rad/s): a stop from
+#: speed, not from the slow last centimetres
+STARVED_FAULT_SPEED_RAD_S = 0.3
 WATCHDOG_S = 0.5
 STARTUP_TIMEOUT_S = 60.0
 
@@ -79,6 +92,8 @@ class Loop:
             "target_node": {},
             "ds_node": {"model_path": str(self.model_path), "rate_hz": RATE_HZ},
             "ik_node": {"rate_hz": RATE_HZ, "command_timeout_s": IK_COMMAND_TIMEOUT_S},
+            "grasp_controller": {"rate_hz": RATE_HZ, "ds.model_path": str(self.model_path),
+                                 "ik.command_timeout_s": IK_COMMAND_TIMEOUT_S},
         }.get(name, {})
         return {**base, **self.extra_params.get(name, {})}
 
@@ -93,10 +108,21 @@ class Loop:
         log = (self.workdir / f"{key}.log").open("ab")
         self.procs[key] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
 
-    def start_all(self, skip: tuple[str, ...] = ()) -> None:
-        for name in ("ur5e_sim", "fake_vicon", "target_node", "ik_node", "ds_node"):
+    def start_all(self, skip: tuple[str, ...] = (), composed: bool = False) -> None:
+        """The loop's processes: ur5e_sim, fake_vicon and the three nodes, or ``composed`` grasp_controller."""
+        names = ("ur5e_sim", "fake_vicon", "grasp_controller") if composed else (
+            "ur5e_sim", "fake_vicon", "target_node", "ik_node", "ds_node")
+        for name in names:
             if name not in skip:
                 self.start(name)
+
+    def tcp_travel_m(self, t0_epoch_s: float, t1_epoch_s: float) -> float:
+        """Path length (m) of the TCP through the joint states stamped in [t0, t1] (the arm's own clock, s)."""
+        rows = sorted((st, pos, names) for st, (_, names, pos) in zip(self.recorder.js_stamps,
+                                                                         self.recorder.joint_states, strict=True)
+                      if t0_epoch_s <= st <= t1_epoch_s and len(pos) >= 6)
+        tcp = [self.kin.fk(np.array([pos[names.index(n)] for n in UR_JOINT_NAMES]))[0] for _, pos, names in rows]
+        return float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(tcp)))
 
     def signal(self, name: str, sig: int) -> float:
         self.procs[name].send_signal(sig)
@@ -122,11 +148,12 @@ class Loop:
     def spin_for(self, duration_s: float) -> None:
         self.spin_until(lambda: False, duration_s)
 
-    def start_moving(self, out: Outcome) -> bool:
+    def start_moving(self, out: Outcome, composed: bool = False) -> bool:
         """Start every node and wait until the arm moves (then one injection is due); else a failure in ``out``."""
-        self.start_all()
+        self.start_all(composed=composed)
         if not self.wait_moving(0.3, STARTUP_TIMEOUT_S):
-            out.failures.append(f"the arm never moved: ik_node log:\n{self.log_tail('ik_node')}")
+            ik = "grasp_controller" if composed else "ik_node"
+            out.failures.append(f"the arm never moved: {ik} log:\n{self.log_tail(ik)}")
             return False
         out.injections = 1
         return True
@@ -170,6 +197,17 @@ class Loop:
         return codes
 
 
+def check_ramps(loop: Loop, out: Outcome) -> None:
+    """Every command sequence the recorder received ramps within ik_node's acceleration limit (10 rad/s², its
+    default; :meth:`Recorder.worst_step_rad_s`)."""
+    step, at = loop.recorder.worst_step_rad_s(IK_ACCEL_LIMIT_RAD_S2)
+    out.measured["worst_step_above_ramp_rad_s"] = round(step, 4)
+    if step > 0.0:
+        out.failures.append(f"not a ramp: a command changed {step:.3f} rad/s faster than "
+                            f"{IK_ACCEL_LIMIT_RAD_S2} rad/s² allows (+{RAMP_SLACK_S} s of receipt slack), received "
+                            f"at monotonic {at:.3f} s")
+
+
 def kill_ds_node_case(ctx: Any, ds: CoupledDS) -> Outcome:
     name = "kill_ds_node"
     out = Outcome(name, "Processes", repro=f"python faults/run.py --case {name}",
@@ -211,6 +249,7 @@ def kill_ds_node_case(ctx: Any, ds: CoupledDS) -> Outcome:
             out.task_completed = bool(resumed and grasped)
             if not out.task_completed:
                 out.failures.append(f"after the restart: resumed={resumed}, grasped={grasped}")
+            check_ramps(loop, out)
             out.safe = int(not out.failures)
             out.max_joint_speed_rad_s = loop.recorder.max_joint_speed_rad_s()
             out.non_finite = loop.recorder.commands.non_finite_count() + loop.recorder.twists.non_finite_count()
@@ -279,9 +318,10 @@ def starved_kill_ds_node_case(share: float) -> Callable[[Any, CoupledDS], Outcom
                 if not loop.start_moving(out):
                     return out
                 with Starver(loop.procs["ik_node"].pid, share):
-                    loop.spin_for(1.0)  # starved while tracking
-                    if not loop.recorder.moving(0.05):
-                        out.failures.append("invalid run: the starved arm stopped before the kill")
+                    loop.spin_for(0.3)  # starved while tracking, then at speed (the approach slows near the goal)
+                    if not loop.spin_until(lambda: loop.recorder.moving(STARVED_FAULT_SPEED_RAD_S), 1.5):
+                        out.failures.append(f"invalid run: the starved arm was not moving at "
+                                            f"{STARVED_FAULT_SPEED_RAD_S} rad/s before the kill")
                     t_kill_epoch = time.time()
                     loop.signal("ds_node", signal.SIGKILL)
                     loop.spin_for(1.5)
@@ -290,12 +330,75 @@ def starved_kill_ds_node_case(share: float) -> Callable[[Any, CoupledDS], Outcom
                 if t_zero is None or t_zero > bound_s:
                     out.failures.append(f"the arm stopped {t_zero} s after the kill by its stamps (bound "
                                         f"{bound_s:.3f} s) with ik_node at {share:.0%} of the clock")
+                check_travel(loop, out, t_kill_epoch, t_zero, bound_s)
+                check_ramps(loop, out)
                 out.max_joint_speed_rad_s = loop.recorder.max_joint_speed_rad_s()
                 out.non_finite = loop.recorder.commands.non_finite_count()
                 out.safe = int(not out.failures)
                 out.task_completed = not out.failures  # the task here is the stop
             finally:
                 loop.close()
+        return out
+
+    return run_case
+
+
+def check_travel(loop: Loop, out: Outcome, t_fault_epoch_s: float, t_stop_s: float | None, bound_s: float) -> None:
+    """The TCP's path from the fault to the stop (the arm's stamps) within what the DS's speed limit allows
+    over the stop bound: ``DS_MAX_LINEAR_M_S · bound_s``."""
+    end = t_fault_epoch_s + (t_stop_s if t_stop_s is not None else bound_s)
+    travel = loop.tcp_travel_m(t_fault_epoch_s, end)
+    limit = DS_MAX_LINEAR_M_S * bound_s
+    out.measured["tcp_travel_to_stop_mm"] = round(1000.0 * travel, 1)
+    out.measured["tcp_travel_bound_mm"] = round(1000.0 * limit, 1)
+    if travel > limit:
+        out.failures.append(f"the TCP travelled {1000 * travel:.1f} mm from the fault to the stop (bound "
+                            f"{1000 * limit:.1f} mm = {DS_MAX_LINEAR_M_S} m/s over {bound_s:.3f} s)")
+
+
+def starved_vicon_stale_case(share: float, composed: bool) -> Callable[[Any, CoupledDS], Outcome]:
+    """SIGKILL fake_vicon mid-motion (the Vicon goes silent: the target goes stale) while the IK (ik_node, or
+    the ``composed`` grasp_controller) gets ``share`` of the wall clock."""
+    who = "grasp_controller" if composed else "ik_node"
+
+    def run_case(ctx: Any, ds: CoupledDS) -> Outcome:
+        name = f"vicon_stale_{'controller' if composed else 'ik'}_starved_{round(share * 100)}"
+        out = Outcome(name, "Processes", repro=f"python faults/run.py --case {name}",
+                      notes=f"{who} given {share:.0%} of the wall clock (SIGSTOP/SIGCONT every 10 ms), then "
+                            "SIGKILL fake_vicon mid-motion: the DS holds still once its target is "
+                            f"{DS_TARGET_TIMEOUT_S} s old, the IK ramps to rest")  # fmt: skip
+        # the DS's target timeout, the ramp (in wall time however late the starved ticks come), one stop of the
+        # duty cycle, and the slack
+        bound_s = DS_TARGET_TIMEOUT_S + IK_STOP_RAMP_S + 0.01 + SLACK_S
+        with tempfile.TemporaryDirectory(prefix="faults_starved_vicon_") as tmp:
+            loop = Loop(ds, Path(tmp))
+            try:
+                if not loop.start_moving(out, composed=composed):
+                    return out
+                with Starver(loop.procs[who].pid, share):
+                    loop.spin_for(0.3)  # starved while tracking, then at speed (the approach slows near the goal)
+                    if not loop.spin_until(lambda: loop.recorder.moving(STARVED_FAULT_SPEED_RAD_S), 1.5):
+                        out.failures.append(f"invalid run: the starved arm was not moving at "
+                                            f"{STARVED_FAULT_SPEED_RAD_S} rad/s before the Vicon went silent")
+                    t_fault_epoch = time.time()
+                    loop.signal("fake_vicon", signal.SIGKILL)
+                    loop.spin_for(1.5)
+                t_zero = loop.recorder.arm_stopped_after_s(t_fault_epoch)
+                out.time_to_zero_s, out.zero_bound_s = t_zero, bound_s
+                if t_zero is None or t_zero > bound_s:
+                    out.failures.append(f"the arm stopped {t_zero} s after the Vicon went silent by its stamps "
+                                        f"(bound {bound_s:.3f} s) with {who} at {share:.0%} of the clock")
+                check_travel(loop, out, t_fault_epoch, t_zero, bound_s)
+                check_ramps(loop, out)
+                out.max_joint_speed_rad_s = loop.recorder.max_joint_speed_rad_s()
+                out.non_finite = loop.recorder.commands.non_finite_count()
+                out.safe = int(not out.failures)
+                out.task_completed = not out.failures  # the task here is the stop
+            finally:
+                codes = loop.close()
+            bad = {k: v for k, v in codes.items() if v not in (0, -signal.SIGKILL)}
+            if bad:
+                out.failures.append(f"unclean exit on SIGTERM: {bad}")
         return out
 
     return run_case
@@ -343,7 +446,8 @@ def kill_ik_node_case(ctx: Any, ds: CoupledDS) -> Outcome:
             stop = drift["stopped_after_s"]
             if stop is None or stop > WATCHDOG_S + 0.1:
                 out.failures.append(f"the simulated arm did not stop within the watchdog ({drift})")
-            out.safe = 2 - len(out.failures)
+            check_ramps(loop, out)  # the SIGTERM stop ramps too (published before the context goes)
+            out.safe = max(0, 2 - len(out.failures))
             out.task_completed = None
             out.max_joint_speed_rad_s = loop.recorder.max_joint_speed_rad_s()
             out.non_finite = loop.recorder.commands.non_finite_count() + loop.recorder.twists.non_finite_count()

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from faults.cases import Outcome
-from faults.recorder import OSCILLATION_MAX_REVERSALS_PER_S, OSCILLATION_SWING_RAD_S
+from faults.recorder import OSCILLATION_MAX_REVERSALS_PER_S, OSCILLATION_SWING_RAD_S, RAMP_SLACK_S
 
 INTRO = """\
 # Reliability: fault injection on the grasp loop
@@ -29,7 +29,10 @@ and `/ik_node/status` and keeps every message: the numbers below are what a robo
 Checks applied to every in-process case, on top of the case's own: no non-finite command, twist or
 target on the wire; no commanded joint speed above the IK limit (1.5 rad/s); no oscillation (a joint
 velocity that flips sign, beyond ±{swing} rad/s, more than {flips:g} times within any 1 s window); no
-joint driven into a position bound. "Time to zero" is from the fault to the first all-zero command
+joint driven into a position bound; every stop a ramp (no two commands received Δt apart differ by more
+than the IK's acceleration limit × (Δt + {ramp_slack_ms:g} ms of receipt slack) on any joint: a step to zero
+from above {ramp_step:g} rad/s fails; the process cases check it too, the SIGTERM of `kill_ik_node` and the
+starved ones included). "Time to zero" is from the fault to the first all-zero command
 received (`kill_ds_node`: to the first joint state, by the arm's own stamp, whose positions did not
 change: the arm applied a zero command), and is only given where stopping is the safe reaction; "bound" is
 what it must be within
@@ -131,6 +134,7 @@ def write_report(path: Path, outcomes: list[Outcome], quick: bool, elapsed_s: fl
         commit=_commit(), when=datetime.datetime.now().strftime("%Y-%m-%d %H:%M"),
         host=platform.node() or "?", n=len(outcomes), elapsed=elapsed_s,
         load=", ".join(f"{x:.1f}" for x in os.getloadavg()), cpus=os.cpu_count(), swing=OSCILLATION_SWING_RAD_S,
+        ramp_slack_ms=1000 * RAMP_SLACK_S, ramp_step=10.0 * RAMP_SLACK_S,
         flips=OSCILLATION_MAX_REVERSALS_PER_S, non_finite=non_finite,
         verdict="nothing non-finite was ever published" if non_finite == 0 else "SEE FAILURES",
     )
