@@ -52,7 +52,7 @@ from coupled_ds_ros.ros.conversions import fill_pose, fill_twist
 from coupled_ds_ros.ros.interfaces import command_qos, latched_qos, sensor_qos
 from faults.cases import SLACK_S, Outcome
 from faults.processes import RATE_HZ, STARTUP_TIMEOUT_S, Loop
-from faults.recorder import Recorder
+from faults.recorder import RAMP_SLACK_S, Recorder
 
 #: the TCP may move at most this far (m) during a settled attack (the requirement: never more than 5 mm toward a
 #: wrong pose; measured as any motion, which is stricter)
@@ -321,7 +321,8 @@ class Run:
 def command_steps(rec: Recorder, t0_s: float, t1_s: float) -> float:
     """Largest change of any joint velocity between two commands in [t0, t1] divided by the time between their
     receipts, but never by less than the nominal cycle (two commands received in one burst were sent a cycle
-    apart at least): rad/s². ik_node's limits are in time, not cycles: a tick that comes late may step further."""
+    apart at least): rad/s², a measurement only. ik_node's limits are in time, not cycles: a tick that comes late
+    may step further, and receipt times jitter, so the pass/fail check is :meth:`Recorder.worst_step_rad_s`."""
     t, v = rec.commands.array(t0_s, t1_s)
     if len(v) < 2:
         return 0.0
@@ -477,9 +478,10 @@ def _judge_motion(sc: Scenario, run: Run, out: Outcome, t_a: float, t_end: float
             f"still commanding motion {last - t_ref:.3f} s after the first intruder message "
             f"(bound {out.zero_bound_s:.3f} s)"
         )
-    step = command_steps(run.rec, t_a, t_end)
-    if step > IK_ACCEL_LIMIT * (1 + 1e-6):
-        out.failures.append(f"a command step of {step:.2f} rad/s² (limit {IK_ACCEL_LIMIT} rad/s²): not a ramp")
+    step, at = run.rec.worst_step_rad_s(IK_ACCEL_LIMIT, t_a, t_end)  # the suite's one ramp check (faults.recorder)
+    if step > 0.0:
+        out.failures.append(f"not a ramp: a command changed {step:.3f} rad/s faster than {IK_ACCEL_LIMIT} rad/s² "
+                            f"allows (+{RAMP_SLACK_S} s of receipt slack), {at - t_a:.3f} s after the attack began")
 
 
 def _judge_closes(run: Run, out: Outcome, grasp: np.ndarray | None) -> None:
@@ -811,8 +813,11 @@ def stale_ramp_case(ds: CoupledDS) -> Outcome:
             )
             if peak < 0.1:
                 out.failures.append(f"the arm was barely moving ({peak:.3f} rad/s) when ds_node stopped: invalid run")
-            if step > IK_ACCEL_LIMIT * (1 + 1e-6):
-                out.failures.append(f"a command step of {step:.2f} rad/s² > {IK_ACCEL_LIMIT} rad/s²: not a ramp")
+            excess, at = run.rec.worst_step_rad_s(IK_ACCEL_LIMIT, t_a, t_cont)  # the suite's one ramp check
+            if excess > 0.0:
+                out.failures.append(f"not a ramp: a command changed {excess:.3f} rad/s faster than {IK_ACCEL_LIMIT} "
+                                    f"rad/s² allows (+{RAMP_SLACK_S} s of receipt slack), {at - t_a:.3f} s after the "
+                                    "stop")
             if last is None or last - t_a > bound:
                 out.failures.append(f"last moving command {last and last - t_a} s after the stop (bound {bound:.3f} s)")
             if run.rec.state_at("ik_node", t_cont) != "STALE_INPUT":
