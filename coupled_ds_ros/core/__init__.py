@@ -1,5 +1,6 @@
 """The coupled position/orientation DS of Gao, Li, Xiao, "Learning Dynamical System for Grasping Motion"
-(arXiv 2108.06728): learn it from one demonstration, save and load it, evaluate and integrate it. No ROS.
+(arXiv 2108.06728): learn it from one demonstration (or several of one grasp), save and load it, evaluate
+and integrate it. No ROS.
 
 Conventions: positions in m, time in s, quaternions scalar-first ``[w, x, y, z]``, angular velocities in
 rad/s in the world frame of the poses. A model lives in its **grasp frame** G (the demonstration's last
@@ -16,7 +17,10 @@ Fit
     ``CoupledDS.fit(demonstration, DSSettings(...))`` → :class:`CoupledDS` (its last pose is the grasp).
     :class:`DSSettings`: the DS (resampling, gains, the orientation feedback gain in 1/s, the 180°
     hysteresis); its ``fit`` is a :class:`FitSettings` (the greedy diffeomorphism fit). A fit whose
-    rollouts fail the safety check raises :class:`UnsafeModelError`.
+    rollouts fail the safety check raises :class:`UnsafeModelError`. Several demonstrations of one grasp:
+    ``fit_demonstrations([d1, d2, ...], settings, names=...)`` (:mod:`coupled_ds_ros.core.multi_demo`: the
+    paper's construction on their mean, the goal the mean of their grasps; demonstrations whose grasps
+    differ beyond a tolerance raise :class:`GoalMismatchError`).
 
 Save / load
     :func:`save_model` / :func:`load_model` (``.npz``, no pickle); a bad file raises :class:`ModelFileError`.
@@ -50,6 +54,7 @@ if TYPE_CHECKING:
     )
     from coupled_ds_ros.core.diffeomorphism import FitSettings
     from coupled_ds_ros.core.model_io import ModelFileError, load_model, save_model
+    from coupled_ds_ros.core.multi_demo import GoalMismatchError, fit_demonstrations
 
 #: public name → the submodule that defines it
 _HOME = {
@@ -67,6 +72,8 @@ _HOME = {
     "ModelFileError": "model_io",
     "load_model": "model_io",
     "save_model": "model_io",
+    "GoalMismatchError": "multi_demo",
+    "fit_demonstrations": "multi_demo",
 }
 
 __all__ = [
@@ -75,10 +82,12 @@ __all__ = [
     "Demonstration",
     "DemonstrationError",
     "FitSettings",
+    "GoalMismatchError",
     "ModelFileError",
     "Rollout",
     "TwistEvaluator",
     "UnsafeModelError",
+    "fit_demonstrations",
     "load_demonstration",
     "load_model",
     "save_demonstration_csv",

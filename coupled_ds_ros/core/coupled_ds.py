@@ -16,6 +16,7 @@ and :class:`TwistEvaluator` (compiled, one pose per call: the control tick).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -112,6 +113,14 @@ class CoupledDS:
     fit_reports: dict[str, FitReport] = field(default_factory=dict)
     #: the fit-time rollout check (None for a loaded model: it is not stored in the file).
     rollout_check: RolloutCheck | None = None
+    #: the demonstrations of a fit from several (each in its own grasp frame, anchored at the model's goal;
+    #: ``demo`` is then their mean, ``core.multi_demo``); empty for one demonstration. Not stored in the file.
+    demos: tuple[GraspFrameDemonstration, ...] = ()
+
+    @property
+    def all_demos(self) -> tuple[GraspFrameDemonstration, ...]:
+        """``demo`` and every one of ``demos`` (the rollout check starts from each one's start)."""
+        return (self.demo, *self.demos)
 
     # ---------------------------------------------------------------------------- building
 
@@ -126,7 +135,17 @@ class CoupledDS:
         s = settings or DSSettings()
         check_rotation_range(demonstration)
         demo_b = to_grasp_frame(demonstration, s.n_samples)
-        ds = cls._fit_grasp_frame(demo_b, s)
+        return cls.fit_checked(lambda s_fit: cls._fit_grasp_frame(demo_b, s_fit), s)
+
+    @classmethod
+    def fit_checked(cls, build: Callable[[DSSettings], CoupledDS], s: DSSettings) -> CoupledDS:
+        """``build(s)``, then the rollout check (:func:`check_rollouts`) and, while it fails, ``build`` again
+        with each of :data:`FALLBACK_FITS` (docs/method.md §1(f)).
+
+        Raises:
+            UnsafeModelError: every attempt fails the check (each one named in the message).
+        """
+        ds = build(s)
         if s.check_starts > 0:
             ds.rollout_check = check_rollouts(ds, s.check_starts, stop_at_failure=True)
             tried = [ds.rollout_check.describe()]
@@ -138,7 +157,7 @@ class CoupledDS:
                 fit_m = replace(s.fit, **{k: min(v, getattr(s.fit, k)) for k, v in change.items()})
                 if fit_m == s.fit:
                     continue
-                ds = cls._fit_grasp_frame(demo_b, replace(s, fit=fit_m))
+                ds = build(replace(s, fit=fit_m))
                 ds.rollout_check = check_rollouts(ds, s.check_starts, stop_at_failure=True)
                 label = ", ".join(f"{_FIT_SYMBOLS[k]} = {getattr(fit_m, k):g}" for k in change)
                 tried.append(f"{label}: {ds.rollout_check.describe()}")
@@ -411,6 +430,9 @@ def check_rollouts(ds: CoupledDS, n_starts: int = 32, seed: int = 0, stop_at_fai
     demonstration's extent; orientations uniform) for 4 T_demo, and measure the peak linear and
     angular speeds and the turned angle against the bounds of :class:`RolloutCheck`.
 
+    A model fitted to several demonstrations (:attr:`CoupledDS.demos`) starts from each one's start, and
+    L, T_demo, the peak speeds, θ_max and the excess are the largest over the demonstrations.
+
     Bounds (their reasons in docs/method.md): linear speed ≤ 4 × the peak demonstrated speed;
     angular speed ≤ 2 (the feedback saturation + the peak demonstrated angular speed).
 
@@ -419,23 +441,28 @@ def check_rollouts(ds: CoupledDS, n_starts: int = 32, seed: int = 0, stop_at_fai
     the first step past a bound (what :meth:`CoupledDS.fit` needs to refit); the result then holds the
     peaks up to there (``complete`` False, and ``ok`` False).
     """
-    demo = ds.demo
+    demos = ds.all_demos
     rng = np.random.default_rng(seed)
-    L = float(np.max(np.linalg.norm(demo.x, axis=1)))
+    L = max(float(np.max(np.linalg.norm(d.x, axis=1))) for d in demos)
     u = rng.normal(size=(n_starts, 3))
     u /= np.linalg.norm(u, axis=1, keepdims=True)
-    x0 = np.vstack([demo.x[:1], u * (CHECK_EXTENT_FACTOR * L * rng.random(n_starts) ** (1.0 / 3.0))[:, None]])
-    q0 = np.vstack([demo.q[:1], quat.random_uniform(n_starts, rng)])
-    T = demo.duration_s
+    radii = CHECK_EXTENT_FACTOR * L * rng.random(n_starts) ** (1.0 / 3.0)
+    x0 = np.vstack([*(d.x[:1] for d in demos), u * radii[:, None]])
+    q0 = np.vstack([*(d.q[:1] for d in demos), quat.random_uniform(n_starts, rng)])
+    T = max(d.duration_s for d in demos)
     dt = T / 300.0
-    dtd = np.diff(demo.t)
-    demo_v = np.linalg.norm(np.diff(demo.x, axis=0), axis=1) / dtd
-    demo_w = quat.distance(demo.q[1:], demo.q[:-1]) / dtd
-    theta = quat.angle(demo.q)
-    excess = max(float(np.sum(demo_w * dtd)) - float(theta[0]), 0.0)
-    linear_limit = CHECK_LINEAR_FACTOR * float(demo_v.max())
-    angular_limit = CHECK_ANGULAR_FACTOR * (ds.settings.max_feedback_angular_speed_rad_s + float(demo_w.max()))
-    allowed = np.ascontiguousarray(quat.angle(q0) + 2.0 * float(theta.max()) + excess + CHECK_TURN_TOLERANCE_RAD)
+    peak_v, peak_w, theta_max, excess = 0.0, 0.0, 0.0, 0.0
+    for d in demos:
+        dtd = np.diff(d.t)
+        demo_v = np.linalg.norm(np.diff(d.x, axis=0), axis=1) / dtd
+        demo_w = quat.distance(d.q[1:], d.q[:-1]) / dtd
+        theta = quat.angle(d.q)
+        peak_v, peak_w = max(peak_v, float(demo_v.max())), max(peak_w, float(demo_w.max()))
+        theta_max = max(theta_max, float(theta.max()))
+        excess = max(excess, float(np.sum(demo_w * dtd)) - float(theta[0]), 0.0)
+    linear_limit = CHECK_LINEAR_FACTOR * peak_v
+    angular_limit = CHECK_ANGULAR_FACTOR * (ds.settings.max_feedback_angular_speed_rad_s + peak_w)
+    allowed = np.ascontiguousarray(quat.angle(q0) + 2.0 * theta_max + excess + CHECK_TURN_TOLERANCE_RAD)
     m = len(x0)
     v_max, w_max, turned = np.zeros(m), np.zeros(m), np.zeros(m)
     done = np.empty(m, dtype=np.int64)

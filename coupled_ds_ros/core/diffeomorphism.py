@@ -261,6 +261,7 @@ def fit_pose_diffeomorphism(
     settings: FitSettings | None = None,
     translate: bool = True,
     anchor: bool = True,
+    starts: tuple[int, ...] | None = None,
 ) -> tuple[PoseDiffeomorphism, FitReport]:
     """Greedy fit of Φ mapping each source pose to its target pose (one-to-one, docs/design.md §2.3).
 
@@ -270,6 +271,8 @@ def fit_pose_diffeomorphism(
         settings: fitting settings (defaults: :class:`FitSettings`).
         translate: False for Φ2 (``h = id``): rotation steps only.
         anchor: append the exact-attractor steps (``h(0) = 0``, ``g(0) = q_I``).
+        starts: indices of the source samples anchored as starts (several demonstrations: the first sample
+            of each, :func:`anchor_starts`); None anchors sample 0 (:func:`anchor_ends`, one demonstration).
 
     Returns:
         The diffeomorphism (in metres) and a :class:`FitReport`.
@@ -292,8 +295,13 @@ def fit_pose_diffeomorphism(
     # Back to metres: centres and translations × L, widths / L (rotation logs are angles).
     phi = PoseDiffeomorphism(kind, center * L, np.where((kind == TRANSLATION)[:, None], vector * L, vector), width / L)
     history = [(float(p * L), float(r)) for p, r in history_l]
-    if anchor:
+    if anchor and starts is None:
         phi = anchor_ends(phi, src_x[0], src_q[0], tgt_x[0], tgt_q[0], L, translate=translate)
+    elif anchor:
+        idx = np.asarray(starts, dtype=np.int64)
+        if idx.ndim != 1 or len(idx) == 0 or np.any((idx < 0) | (idx >= len(src_x))):
+            raise ValueError(f"starts must be sample indices in [0, {len(src_x)}), got {starts}")
+        phi = anchor_starts(phi, src_x[idx], src_q[idx], tgt_x[idx], tgt_q[idx], L, translate=translate)
     y_fit, q_fit = _forward_fast(phi, src_x, src_q)
     pos_err = np.linalg.norm(y_fit - tgt_x, axis=1)
     rot_err = quat.distance(q_fit, tgt_q)
@@ -456,6 +464,124 @@ def anchor_ends(
     for c, u, w in rot:
         phi = phi.appended(ROTATION, c, u, w)
     return phi
+
+
+def anchor_starts(
+    phi: PoseDiffeomorphism,
+    source_x: np.ndarray,
+    source_q: np.ndarray,
+    target_x: np.ndarray,
+    target_q: np.ndarray,
+    length_m: float,
+    translate: bool = True,
+) -> PoseDiffeomorphism:
+    """:func:`anchor_ends` for M starts at once (several demonstrations): the attractor exact and each
+    source start ``(source_x[j], source_q[j])`` (M, 3), (M, 4) mapped onto its target.
+
+    Steps, in order: M translations centred at the images ``h(A_j)`` (width 3/L, halved up to 8 times until
+    every one is below half the invertibility bound), the origin translation ``v = −h(0)``, M rotations
+    centred at the anchored starts and the origin rotation ``u = log ḡ(0)``. Nearby starts' steps overlap,
+    so the M vectors ``v_j`` (then ``u_j``) are solved together (Newton on the 3M residuals, after the
+    origin steps). If no width gives a solution within the margin only the attractor is anchored (the starts
+    then keep the greedy fit's residual).
+    """
+    L = float(length_m)
+    src_x = np.asarray(source_x, dtype=float).reshape(-1, 3)
+    src_q = np.asarray(source_q, dtype=float).reshape(-1, 4)
+    tgt_x = np.asarray(target_x, dtype=float).reshape(-1, 3)
+    tgt_q = np.asarray(target_q, dtype=float).reshape(-1, 4)
+    m = len(src_x)
+    pts = np.vstack([src_x, np.zeros((1, 3))])
+    y_base, g_base = _forward_fast(phi, pts, np.vstack([src_q, quat.IDENTITY[None]]))
+    if translate:
+        width = _ANCHOR_WIDTH / L
+        steps = None
+        for _ in range(8):
+            steps = _solve_translation_anchors_many(y_base, tgt_x, width, L)
+            if steps is not None:
+                break
+            width *= 0.5
+        if steps is None:
+            steps = _solve_translation_anchors_many(y_base, None, _ANCHOR_WIDTH / L, L)
+        for c, v, w in steps:
+            phi = phi.appended(TRANSLATION, c, v, w)
+        y_base, g_base = _apply_steps(steps, TRANSLATION, y_base, g_base)
+    rot = _solve_rotation_anchors_many(y_base, g_base, tgt_q, _ANCHOR_WIDTH / L, m)
+    for c, u, w in rot:
+        phi = phi.appended(ROTATION, c, u, w)
+    return phi
+
+
+def _solve_translation_anchors_many(y_base: np.ndarray, target: np.ndarray | None, width: float, L: float):
+    """Translation anchors for the images ``y_base`` = (h(A_1) … h(A_M), h(0)) (M + 1, 3): (centre, v, width)
+    steps, or None when the solve fails or a start step breaks the invertibility margin."""
+    m = len(y_base) - 1
+
+    def steps_for(V: np.ndarray):
+        steps = [(y_base[j].copy(), V[j].copy(), width) for j in range(m)
+                 if target is not None and np.linalg.norm(V[j]) > 0.0]  # fmt: skip
+        o, _ = _apply_steps(steps, TRANSLATION, y_base[m:], np.tile(quat.IDENTITY, (1, 1)))
+        o = o[0]
+        if np.linalg.norm(o) > 0.0:  # weight 1 at its centre o, v = −o: h(0) = 0 exactly
+            steps.append((o.copy(), -o, min(width, _ANCHOR_MARGIN * RHO_V_BOUND / float(np.linalg.norm(o)))))
+        return steps
+
+    if target is None:
+        return steps_for(np.zeros((m, 3)))
+
+    def residual(v: np.ndarray) -> np.ndarray:
+        y, _ = _apply_steps(steps_for(v.reshape(m, 3)), TRANSLATION, y_base[:m], np.tile(quat.IDENTITY, (m, 1)))
+        return (y - target).ravel()
+
+    v, solved = _newton_nd(residual, (target - y_base[:m]).ravel(), 1e-13 * L, 1e-7 * L)
+    V = v.reshape(m, 3)
+    if not solved or not np.all(np.isfinite(V)):
+        return None
+    if width * float(np.max(np.linalg.norm(V, axis=1))) > _ANCHOR_MARGIN * RHO_V_BOUND:
+        return None
+    if np.linalg.norm(residual(v)) > 1e-9 * L:
+        return None
+    return steps_for(V)
+
+
+def _solve_rotation_anchors_many(y: np.ndarray, g: np.ndarray, target_q: np.ndarray, width: float, m: int):
+    """Rotation anchors at the anchored positions ``y`` = (M starts, origin) (M + 1, 3) whose current
+    orientations are ``g`` (M + 1, 4): (centre, u, width) steps, the M start rotations solved together."""
+
+    def steps_for(U: np.ndarray):
+        steps = [(y[j].copy(), U[j].copy(), width) for j in range(m) if np.linalg.norm(U[j]) > 0.0]
+        _, g0 = _apply_steps(steps, ROTATION, y[m:], g[m:])
+        u0 = quat.log(quat.conj(g0[0]))
+        if np.linalg.norm(u0) > 0.0:
+            steps.append((y[m].copy(), u0, width))
+        return steps
+
+    def residual(u: np.ndarray) -> np.ndarray:
+        _, q = _apply_steps(steps_for(u.reshape(m, 3)), ROTATION, y[:m], g[:m])
+        return quat.log(quat.canonical(quat.mul(target_q, quat.conj(q)))).ravel()
+
+    u0 = quat.log(quat.canonical(quat.mul(target_q, quat.conj(g[:m])))).ravel()
+    u, _ = _newton_nd(residual, u0, 1e-13, 1e-7)  # a singular Jacobian: the last iterate stands
+    return steps_for(u.reshape(m, 3))
+
+
+def _newton_nd(residual, x: np.ndarray, tol: float, fd_step: float) -> tuple[np.ndarray, bool]:
+    """:func:`_newton_3d` for a residual Rⁿ → Rⁿ (central-difference Jacobian, at most 30 iterations)."""
+    n = len(x)
+    for _ in range(30):
+        r = residual(x)
+        if np.linalg.norm(r) <= tol:
+            break
+        J = np.empty((n, n))
+        for k in range(n):
+            e = np.zeros(n)
+            e[k] = fd_step
+            J[:, k] = (residual(x + e) - residual(x - e)) / (2.0 * fd_step)
+        try:
+            x = x - np.linalg.solve(J, r)
+        except np.linalg.LinAlgError:
+            return x, False
+    return x, True
 
 
 def _forward_fast(phi: PoseDiffeomorphism, x: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
