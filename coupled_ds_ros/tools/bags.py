@@ -11,6 +11,7 @@ sharing the executor pays a few µs per message.
 Reading: :func:`read_poses` returns ``(t, x, q)`` (s, m, scalar-first quaternions) of one
 ``geometry_msgs/msg/PoseStamped`` topic of a bag directory (sqlite3 or mcap: the storage is read
 from ``metadata.yaml``); the header stamp is the time, or the bag's receive time where it is zero.
+:func:`pose_frame_id` gives the frame the poses are in (``header.frame_id``).
 rclpy is not needed for reading.
 """
 
@@ -216,6 +217,20 @@ def read_poses(path: str | Path, topic: str) -> tuple[np.ndarray, np.ndarray, np
         q[i] = (o.w, o.x, o.y, o.z)
     order = np.argsort(t, kind="stable")
     return t[order], x[order], q[order]
+
+
+def pose_frame_id(path: str | Path, topic: str) -> str:
+    """The ``header.frame_id`` of a PoseStamped topic's messages (the frame its poses are in).
+
+    Raises:
+        BagError: the messages name more than one frame (listed), or the topic has no message.
+    """
+    frames = sorted({m.header.frame_id for _, m in read_messages(path, topic)})
+    if not frames:
+        raise BagError(f"{path}: topic {topic} has no message")
+    if len(frames) > 1:
+        raise BagError(f"{path}: topic {topic} has poses in several frames ({', '.join(map(repr, frames))})")
+    return frames[0]
 
 
 def write_poses(

@@ -1,8 +1,9 @@
 """``coupled-ds``: fit, roll out, evaluate and plot a coupled DS from the command line.
 
-    coupled-ds fit DEMO -o MODEL [--iterations K] [--trim] [--time-scale S] [--position-scale S]
-                   [--quaternion-order xyzw]
-    coupled-ds fit BAG_DIR --topic /vicon/hand/hand [--object-topic /vicon/bottle/bottle] -o MODEL [--no-trim]
+    coupled-ds fit DEMO [DEMO ...] -o MODEL [--iterations K] [--trim] [--time-scale S] [--position-scale S]
+                   [--quaternion-order xyzw] [--goal-tolerance M] [--goal-angular-tolerance RAD]
+    coupled-ds fit BAG_DIR [BAG_DIR ...] --topic /vicon/hand/hand [--object-topic /vicon/bottle/bottle] -o MODEL
+                   [--no-trim]
     coupled-ds record --hand-topic T [--object-topic T] [--duration S] [--grasp-offset-out FILE] -o DEMO.csv [--bag DIR]
     coupled-ds report MODEL DEMO -o DIR [--open]
     coupled-ds rollout MODEL [--start x y z qw qx qy qz] [--duration S] [--dt S] -o OUT.csv
@@ -10,8 +11,11 @@
     coupled-ds plot MODEL DEMO -o DIR
 
 Poses on the command line and in CSV files are in the demonstration's own frame (m, scalar-first
-quaternions); the model stores the grasp frame G (the last demonstrated pose) to convert. Every
-error is one line on stderr with exit code 2.
+quaternions); the model stores the grasp frame G (the last demonstrated pose) to convert. Several
+demonstrations of one grasp (files, or bags with the same topics) fit one model
+(``core.multi_demo.fit_demonstrations``): their frame must agree (a bag's ``header.frame_id``; CSV and npz
+files name none), their grasps within the goal tolerance, and G is the mean grasp. Every error is one
+line on stderr with exit code 2.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from coupled_ds_ros.core.demonstration import (
 )
 from coupled_ds_ros.core.diffeomorphism import ROTATION, TRANSLATION, FitSettings
 from coupled_ds_ros.core.model_io import ModelFileError, load_model, save_model
+from coupled_ds_ros.core.multi_demo import DEFAULT_GOAL_TOLERANCE_M, DEFAULT_GOAL_TOLERANCE_RAD
 
 #: longest rollout the CLI integrates (s), and most integration steps it writes (≈ 100 MB of CSV).
 MAX_ROLLOUT_S = 3600.0
@@ -89,20 +94,24 @@ def _output_dir(path: Path) -> Path:
     return path
 
 
-def _load_fit_input(args: argparse.Namespace):
+def _load_fit_input(args: argparse.Namespace, path: Path, object_frame: bool = False):
     """The demonstration to fit: a CSV/npz file, or a rosbag2 directory (``--topic``), trimmed if asked.
 
     Still parts are trimmed by default for bags (a recording starts and ends with the hand at rest)
     and only with ``--trim`` for demonstration files (they are usually already cut). Trimming also
     cuts pauses inside the demonstration (re-timing the rest); without it they are only reported.
-    Returns ``(demonstration, number of samples read)``.
+    ``object_frame`` (several bags with ``--object-topic``): the demonstration is returned in the bottle's frame
+    (``T_OG`` applied to the grasp-frame poses), so that the grasps of several bags can be compared.
+    Returns ``(demonstration, number of samples read, frame name or None)``: a bag's frame is the hand
+    topic's ``header.frame_id`` (the object frame "<object topic>" with ``object_frame``); files carry none.
     """
     from coupled_ds_ros.core.demonstration import check_rotation_range, validate
     from coupled_ds_ros.tools.recording import pauses, relative_demonstration, remove_pauses, trim_still
 
-    path = Path(args.demo)
+    path = Path(path)
+    frame = None
     if path.is_dir():
-        from coupled_ds_ros.tools.bags import read_poses
+        from coupled_ds_ros.tools.bags import pose_frame_id, read_poses
 
         if not args.topic:
             raise ValueError(f"{path} is a bag directory: give the hand's PoseStamped topic with --topic")
@@ -116,6 +125,12 @@ def _load_fit_input(args: argparse.Namespace):
 
         t, x, q = read(args.topic)
         obj = read(args.object_topic) if args.object_topic else (None, None, None)
+        frame = pose_frame_id(path, args.topic)
+        if args.object_topic:
+            obj_frame = pose_frame_id(path, args.object_topic)
+            if obj_frame != frame:
+                raise ValueError(f"{path}: the hand poses ({args.topic}) are in frame {frame!r} but the object poses "
+                                 f"({args.object_topic}) in {obj_frame!r}; both must be in one frame")  # fmt: skip
         trim = args.trim is not False
         source = f"{path} {args.topic}"
         if len(t) >= 2:
@@ -150,9 +165,13 @@ def _load_fit_input(args: argparse.Namespace):
     if obj[0] is not None:
         rel = relative_demonstration(t, x, q, *obj)  # relative to the bottle's final grasp frame
         t, x, q = rel.t, rel.x, rel.q
+        if object_frame and rel.grasp_offset is not None:  # G → the bottle frame O: T_OG (x′, q′)
+            off = rel.grasp_offset
+            x, q = off.p + quat.rotate(off.q, x), quat.mul(off.q, q)
+            frame = f"{args.object_topic} (object)"
     demo = validate(t, x, q, source=source)
     check_rotation_range(demo, source)
-    return demo, n_read
+    return demo, n_read, frame
 
 
 def _step_counts(phi) -> str:
@@ -162,21 +181,47 @@ def _step_counts(phi) -> str:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
+    from coupled_ds_ros.core.multi_demo import fit_demonstrations, grasp_frames_and_goal, per_demonstration_accuracy
     from coupled_ds_ros.tools.progress import Spinner
 
     out = args.output if args.output.suffix == ".npz" else args.output.with_name(args.output.name + ".npz")
     _output_file(out, "model")  # save_model appends .npz too
-    demo, n_read = _load_fit_input(args)
+    for name, value in (("--goal-tolerance", args.goal_tolerance),
+                        ("--goal-angular-tolerance", args.goal_angular_tolerance)):  # fmt: skip
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} {value:g}: must be a positive number")
+    paths = list(args.demo)
+    if len(set(map(str, paths))) != len(paths):
+        raise ValueError(f"a demonstration is given twice: {' '.join(map(str, paths))}")
+    loaded = [_load_fit_input(args, p, object_frame=len(paths) > 1) for p in paths]
+    demos = [d for d, _, _ in loaded]
+    names = [str(p) for p in paths]
     settings = DSSettings(n_samples=args.samples, fit=FitSettings(iterations=args.iterations))
+    goal = None
+    if len(demos) > 1:  # refuse disagreeing demonstrations before the fit (fit_demonstrations checks again)
+        from coupled_ds_ros.core.multi_demo import check_frames
+
+        check_frames([f for _, _, f in loaded], names)
+        _, goal = grasp_frames_and_goal(demos, args.samples, names, args.goal_tolerance, args.goal_angular_tolerance)
     start = time.perf_counter()
-    with Spinner(f"fitting Φ1 and Φ2 (at most {args.iterations} iterations each)", enabled=not args.quiet):
-        ds = CoupledDS.fit(demo, settings)
+    what = f"{len(demos)} demonstrations' mean" if len(demos) > 1 else "the demonstration"
+    with Spinner(f"fitting Φ1 and Φ2 to {what} (at most {args.iterations} iterations each)", enabled=not args.quiet):
+        ds = fit_demonstrations(demos, settings, names, [f for _, _, f in loaded], args.goal_tolerance,
+                                args.goal_angular_tolerance)  # fmt: skip
     elapsed = time.perf_counter() - start
     path = save_model(args.output, ds)
     r1, r2 = ds.fit_reports["phi1"], ds.fit_reports["phi2"]
-    kept = f"{len(demo.t)} kept, " if len(demo.t) != n_read else ""
-    print(f"fitted {args.demo} ({n_read} samples read, {kept}resampled to {len(ds.demo.t)}; "
-          f"{demo.duration_s:.2f} s) in {elapsed:.2f} s")  # fmt: skip
+    for p, demo, (_, n_read, _) in zip(paths, demos, loaded, strict=True):
+        kept = f"{len(demo.t)} kept, " if len(demo.t) != n_read else ""
+        verb = "fitted" if len(demos) == 1 else "read"
+        print(f"{verb} {p} ({n_read} samples read, {kept}resampled to {len(ds.demo.t)}; "
+              f"{demo.duration_s:.2f} s)" + (f" in {elapsed:.2f} s" if len(demos) == 1 else ""))  # fmt: skip
+    if goal is not None:
+        xyz = " ".join(f"{v:.4f}" for v in goal.x)
+        wxyz = " ".join(f"{v:.4f}" for v in quat.canonical(goal.q))
+        print(f"fitted the mean of {len(demos)} demonstrations ({ds.demo.duration_s:.2f} s) in {elapsed:.2f} s; "
+              f"goal = the mean grasp, x y z {xyz} m, qw qx qy qz {wxyz} in the files' frame (every grasp within "
+              f"{goal.max_distance_m * 1e3:.1f} mm and {np.degrees(goal.max_angle_rad):.2f}° of it)")  # fmt: skip
     print(f"  Φ1: {_step_counts(ds.phi1)} from {r1.iterations} of at most {args.iterations} iterations, "
           f"max position error {r1.max_position_error_m * 1e3:.3f} mm, "
           f"max orientation error {np.degrees(r1.max_orientation_error_rad):.3f} deg")  # fmt: skip
@@ -185,6 +230,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     print(f"  invertibility margin ρ‖v‖/√(e/2): {ds.phi1.invertibility_margin():.3f} (< 1 required)")
     if ds.rollout_check is not None:
         print(f"  check: {ds.rollout_check.describe()}")
+    print("  reproduction from each demonstration's start (time-aligned):")
+    for acc in per_demonstration_accuracy(ds, names):
+        print(f"    {acc.describe()}")
     print(f"wrote {path}")
     return 0
 
@@ -328,8 +376,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "fit", parents=[units],
         help="fit a model to a demonstration (CSV t,x,y,z,qw,qx,qy,qz, .npz or a rosbag2 dir)")
-    p.add_argument("demo", type=Path, help="demonstration file, or a rosbag2 directory (sqlite3 or mcap)")
+    p.add_argument("demo", type=Path, nargs="+", metavar="DEMO",
+                   help="demonstration file(s), or rosbag2 directories (sqlite3 or mcap); several demonstrations "
+                   "of one grasp fit one model")  # fmt: skip
     p.add_argument("-o", "--output", type=Path, required=True, help="model file (.npz)")
+    p.add_argument("--goal-tolerance", type=float, default=DEFAULT_GOAL_TOLERANCE_M,
+                   help="several demonstrations: their grasps (last poses) may be this far apart, m "
+                   f"(default {DEFAULT_GOAL_TOLERANCE_M:g})")
+    p.add_argument("--goal-angular-tolerance", type=float, default=DEFAULT_GOAL_TOLERANCE_RAD,
+                   help=f"... and turned this much from each other, rad (default {DEFAULT_GOAL_TOLERANCE_RAD:g})")
     p.add_argument("--iterations", type=int, default=150, help="max fitting steps K (default 150)")
     p.add_argument("--samples", type=int, default=200, help="resampled demonstration length N (default 200)")
     p.add_argument("--topic", help="bag input: the hand's (or tool's) PoseStamped topic")
