@@ -325,3 +325,53 @@ def test_cli_refuses_bags_whose_poses_are_in_different_frames(tmp_path, capsys, 
     same = write_poses(tmp_path / "bag2", "/hand", two_demos[1].t, two_demos[1].x, two_demos[1].q, frame_id="world")
     assert main(["fit", str(bags[0]), str(same), "--topic", "/hand", "--no-trim", "-o", str(out), "--iterations", "20",
                  "--samples", "100", "-q"]) == 0  # fmt: skip
+
+
+def _bag_with_object(path, hand, object_xyz, frame_id="world", object_frame_id=None):
+    """A bag with the hand's poses on /hand and a still bottle at ``object_xyz`` (identity) on /bottle."""
+    from coupled_ds_ros.tools.bags import POSE_STAMPED, BagWriter, typestore
+
+    ts = typestore()
+    T = ts.types
+
+    def msg(ns, p, q, frame):
+        return T["geometry_msgs/msg/PoseStamped"](
+            T["std_msgs/msg/Header"](T["builtin_interfaces/msg/Time"](ns // 10**9, ns % 10**9), frame),
+            T["geometry_msgs/msg/Pose"](T["geometry_msgs/msg/Point"](*map(float, p)),
+                                        T["geometry_msgs/msg/Quaternion"](*map(float, q[[1, 2, 3, 0]]))))  # fmt: skip
+
+    with BagWriter(path) as bag:
+        bag.add_topic("/hand", POSE_STAMPED)
+        bag.add_topic("/bottle", POSE_STAMPED)
+        for t, p, q in zip(hand.t, hand.x, hand.q, strict=True):
+            ns = int(np.rint((t + 100.0) * 1e9))
+            bottle = msg(ns, np.asarray(object_xyz), quat.IDENTITY, object_frame_id or frame_id)
+            bag.write("/bottle", ns, ts.serialize_cdr(bottle, POSE_STAMPED))
+            bag.write("/hand", ns, ts.serialize_cdr(msg(ns, p, q, frame_id), POSE_STAMPED))
+    return str(path)
+
+
+def test_cli_compares_the_grasp_offsets_of_bags_with_an_object_topic(tmp_path, capsys):
+    pytest.importorskip("rosbags")
+    a = _approach((0.30, -0.20, 0.40))  # grasps at (0.5, 0, 0.2); the bottle 5 cm in front of it
+    b = _approach((0.28, -0.14, 0.44), goal=(0.5, 0.004, 0.2))  # 4 mm to the side
+    c = _approach((0.32, -0.2, 0.38), goal=(0.5, 0.03, 0.2))  # 30 mm to the side
+    bottle = (0.55, 0.0, 0.2)
+    bags = [_bag_with_object(tmp_path / n, d, bottle) for n, d in (("a", a), ("b", b), ("c", c))]
+    out = tmp_path / "m.npz"
+    opts = ["--topic", "/hand", "--object-topic", "/bottle", "--no-trim", "-o", str(out)]
+    err = _error(capsys, ["fit", *bags, *opts])
+    # compared in the bottle frame: c's grasp offset is 26 mm from b's (the medoid)
+    assert err.startswith(f"coupled-ds: error: {bags[2]}: its grasp (last pose) is 26.0 mm from that of {bags[1]}")
+    assert main(["fit", bags[0], bags[1], *opts, "--iterations", "20", "--samples", "100", "-q"]) == 0
+    printed = capsys.readouterr().out
+    # the goal is the mean grasp offset T_OG in the bottle frame: (−0.05, 0.002, 0) m
+    assert "goal = the mean grasp, x y z -0.0500 0.0020 0.0000 m" in printed, printed
+    # another world frame is fine (the poses are compared relative to the bottle) ...
+    other = _bag_with_object(tmp_path / "d", b, bottle, frame_id="vicon")
+    assert main(["fit", bags[0], other, *opts, "--iterations", "20", "--samples", "100", "-q"]) == 0
+    # ... but the hand and the bottle of one bag must be in one frame
+    mixed = _bag_with_object(tmp_path / "e", b, bottle, object_frame_id="vicon")
+    assert _error(capsys, ["fit", bags[0], mixed, *opts]) == (
+        f"coupled-ds: error: {mixed}: the hand poses (/hand) are in frame 'world' but the object poses (/bottle) "
+        "in 'vicon'; both must be in one frame")
