@@ -269,10 +269,12 @@ def fit_demonstrations(
 
 
 def latent_trajectories_many(
-    demos_b: Sequence[GraspFrameDemonstration], latent_length: str = "time"
+    demos_b: Sequence[GraspFrameDemonstration], latent_length: str = "start"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
-    """The stacked latent samples (module docstring, step 3): positions of A and D (M N, 3), orientations
-    of A and of D (M N, 4), the latent speed v_lat (m/s) and the line lengths ℓ_k (M,) m."""
+    """The stacked latent samples of the ``"paths"`` construction (module docstring): positions of A and D
+    (M N, 3), orientations of A and of D (M N, 4), the latent speed ``v_lat = Σ_k ‖x′_{k,1}‖ / Σ_k T_k`` (m/s)
+    and the line lengths ℓ_k (M,) m (``"start"``: ``‖x′_{k,1}‖``; ``"time"``: ``v_lat T_k``).
+    ``A_k = {s_i ℓ_k u_k, (q′_{k,1})^{s_i}}``, ``u_k = x′_{k,1}/‖x′_{k,1}‖``, ``s_i = (N − i)/(N − 1)``."""
     starts = np.array([d.x[0] for d in demos_b])
     lengths = np.linalg.norm(starts, axis=1)
     durations = np.array([d.duration_s for d in demos_b])
