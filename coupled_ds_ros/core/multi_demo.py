@@ -28,8 +28,8 @@ mean bit for bit, hence the same Φ1, Φ2, P, v_lat, r0 and grasp frame.
 The alternative measured against it (``construction="paths"``): Φ1 fitted from the union of per-demonstration
 latent lines ``A_k = {s_i ℓ_k u_k, (q′_{k,1})^{s_i}}`` (u_k the direction of demonstration k's start) onto the
 union of the B_k at once, every start anchored (``diffeomorphism.anchor_starts``), P = −I so that every
-A_k is a latent trajectory. On LASA it leaves Φ1 residuals of 7–30 mm and fails the rollout check on
-most shapes (docs/method.md §8): M rays to one point cannot be mapped onto M paths that cross or
+A_k is a latent trajectory. On LASA it leaves Φ1 residuals of 4–30 mm and fails the rollout check on 13
+to 19 of the 26 shapes (docs/method.md §8): M rays to one point cannot be mapped onto M paths that cross or
 re-order, and time-indexed correspondence asks Φ1 to map far-apart latent points onto the same place.
 """
 
