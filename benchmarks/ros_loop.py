@@ -12,7 +12,9 @@ Every node runs in its own process (``--child``: the node built as its executabl
 tick timed). ``ur5e_sim`` publishes ``/joint_states`` at 500 Hz with its command input remapped away,
 so the arm stays at its start pose; the probe (this process) is the Vicon source: it publishes the
 bottle's pose at 200 Hz (as ``fake_vicon``'s static scenario does) with the grasp pose exactly at the
-TCP, so the command is zero, then moves the bottle by 1 cm. The latency of one sample is the time from
+TCP, so the command is zero, then moves the bottle by 2 cm (beyond target_node's 1 cm rest ball,
+``rest_radius_m``: a move that target_node follows at once; a smaller step of a still bottle is held back
+on purpose for up to ~0.15 s, control/rest_hold.py). The latency of one sample is the time from
 publishing the moved pose to receiving the first joint command above 0.005 rad/s (all of it caused by
 that message: the command was zero before), on one monotonic clock; the bottle then goes back and the
 next step waits for the command to be zero again. The round trip floor: a PoseStamped (best effort) to
@@ -55,7 +57,7 @@ else:
 
 REPO = Path(__file__).resolve().parents[1]
 VICON_RATE_HZ = 200.0
-STEP_M = 0.01
+STEP_M = 0.02  # m: beyond the rest hold's ball (module docstring)
 REACTION_RAD_S = 0.005
 QUIET_RAD_S = 0.0005
 QUIET_S = 0.03
@@ -886,7 +888,7 @@ def render(results: list[dict], profile: dict, started: tuple, ended: tuple, cmd
         "executable builds it, then `realtime.prepare_process` (gc.freeze + gen-0 threshold, optional SCHED_FIFO "
         "/ CPU pinning) and `realtime.make_executor` (EventsExecutor unless said) spun with `spin_once(timeout = "
         "realtime.spin_timeout_s)` (0.1 s for either executor); ur5e_sim (500 Hz joint "
-        "states, arm held at its start pose); the probe is the 200 Hz Vicon source and moves the bottle by 1 cm "
+        "states, arm held at its start pose); the probe is the 200 Hz Vicon source and moves the bottle by 2 cm "
         "once the command is zero. *Busy*: `yes > /dev/null` (bounded by `timeout`) keeps one core busy.",
         "",
         "## Control loop: missed and late cycles, tick time",

@@ -70,9 +70,8 @@ def test_an_eight_millimetre_flicker_at_5_hz_does_not_move_the_held_pose_even_wh
     out = _feed(hold, _flicker(300, start=100), t0=1.0)
     assert all(o.held for o in out), "the onset of the flicker let the target go"
     ps = np.array([o.p for o in out])
-    # the held pose steps (deadband re-centres, one way) to the flicker's mean, then does not move at all
-    assert len({tuple(p) for p in ps}) <= 3
-    assert float(np.ptp(ps[100:], axis=0).max()) == 0.0  # from one second after the onset
+    # the held pose steps (deadband re-centres, one way) toward the flicker's mean, then hardly moves
+    assert float(np.ptp(ps[200:], axis=0).max()) < 5e-4  # from two seconds after the onset: a fraction of a mm
     assert float(np.linalg.norm(ps[-1] - (P0 + np.array([0.0, 0.004, 0.0])))) < 0.001
     # while the raw samples jump 8 mm back and forth
     assert float(np.ptp(_flicker(300, start=100)[:, 1])) == pytest.approx(0.008)
@@ -254,3 +253,18 @@ def test_a_target_at_rest_that_starts_to_turn_slowly_is_followed_in_orientation(
     assert all(o.held for o in out)
     lag_bound = rate * cfg.window_s / 2 + cfg.drift_rad + rate / RATE_HZ
     assert max(float(quat.distance(o.q, q)) for o, q in zip(out, truth, strict=True)) <= lag_bound
+
+
+def test_no_deadband_offset_stays_behind_a_bottle_at_rest():
+    """A still bottle whose pose shifts by 1.5 mm (inside the 2 mm deadband, so no re-centre): the held pose
+    walks to it at FOLLOW_M_S instead of staying 1.5 mm off for good."""
+    from coupled_ds_ros.control.rest_hold import FOLLOW_M_S
+
+    hold = RestHold()
+    _feed(hold, _still(100))
+    shift = np.array([0.0015, 0.0, 0.0])
+    out = _feed(hold, _still(200) + shift, t0=1.0)
+    assert all(o.held for o in out)
+    offsets = np.array([float(np.linalg.norm(o.p - P0 - shift)) for o in out])
+    assert offsets[0] > 0.0014 and offsets[-1] < 1e-9  # from 1.5 mm off to on the bottle
+    assert np.abs(np.diff(offsets)).max() <= FOLLOW_M_S / RATE_HZ + 1e-12  # walked, never jumped

@@ -17,13 +17,15 @@ the window spans at least 0.8 ``window_s`` and
   (hysteresis: when a flicker starts, the newer half holds more of the displaced samples for a moment).
 
 At rest the pose handed on is the *held pose*: the window mean (the sign-aligned, normalised mean
-quaternion) when rest began, re-centred on the current window mean only when that leaves a deadband of
-``drift_m`` / ``drift_rad`` around it; its twist is zero. Otherwise the newest sample and the estimated twist
-pass through unchanged. The window mean of a flicker of amplitude A and period P ripples by about
-``A·P/(2 window_s)`` (noise of σ by ``σ/√n`` for n samples), within the deadband for the defaults and an 8 mm
-flicker at 5 Hz, so the held pose does not move at all. Why not hand on the mean itself: near the goal the
-DS's orientation reference turns by a few mrad per millimetre of position, so even a 1.6 mm ripple of the
-attractor turns the wrist back and forth. The price is a delay at the
+quaternion) when rest began, re-centred on the current window mean at once when that leaves a deadband
+of ``drift_m`` / ``drift_rad`` around it, and inside the deadband walked toward it at
+:data:`FOLLOW_M_S` / :data:`FOLLOW_RAD_S` (so no offset of up to ``drift_m`` stays behind); its twist
+is zero. Otherwise the newest sample and the estimated twist pass through unchanged. The window mean of
+a flicker of amplitude A and period P ripples by about ``A·P/(2 window_s)`` (noise of σ by ``σ/√n`` for
+n samples), within the deadband for the defaults and an 8 mm flicker at 5 Hz, so the held pose hardly
+moves (0.35 mm peak to peak). Why not hand on the mean itself: near the goal the DS's orientation
+reference turns by a few mrad per millimetre of position, so even a 1.6 mm ripple of the attractor turns
+the wrist back and forth. The price is a delay at the
 onset of motion: an object starting at speed v leaves the ball after ``radius_m/v`` (0.1 s at 0.1 m/s with
 the defaults), and the pose then steps from the held pose to the newest sample (by about ``radius_m``). A
 creep slower than ``2 LEAVE_DRIFT_FACTOR drift_m/window_s`` (2.4 cm/s) stays held: the held pose follows
@@ -52,6 +54,11 @@ _MIN_SPAN_FRACTION = 0.8
 #: a held target is let go when its half-window means drift apart by more than this many ``drift_m`` /
 #: ``drift_rad`` (hysteresis: the onset of a flicker moves them apart for a moment, by up to ~0.6 A)
 LEAVE_DRIFT_FACTOR = 3.0
+#: inside the deadband the held pose walks toward the window mean at this speed (m/s, rad/s): slow enough
+#: that a flicker's ripple of the mean (±0.8 mm at 5 Hz) moves it by 0.35 mm, fast enough that no deadband
+#: offset (up to drift_m) stays behind a bottle at rest for more than a second
+FOLLOW_M_S = 0.002
+FOLLOW_RAD_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -103,6 +110,7 @@ class RestHold:
         self._samples.clear()
         self.held = False
         self._hold: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_stamp_s = 0.0  # stamp of the last sample that was held (s)
 
     def update(self, stamp_s: float, p: np.ndarray, q: np.ndarray) -> RestHoldOutput:
         """One accepted sample (stamp s, increasing; position m; unit quaternion wxyz) → what to hand on."""
@@ -132,10 +140,25 @@ class RestHold:
         if not at_rest:
             self.held, self._hold = False, None
             return RestHoldOutput(p, q, False)
+        if self._hold is None:
+            self._last_stamp_s = float(stamp_s)
         hold = self._hold
         if (hold is None or float(np.linalg.norm(p_mean - hold[0])) > c.drift_m
                 or float(quat.distance(q_mean, hold[1])) > c.drift_rad):
-            self._hold = hold = (p_mean, q_mean)  # (re-)centred only when the mean left the deadband
+            self._hold = hold = (p_mean, q_mean)  # (re-)centred at once when the mean left the deadband
+        else:  # ... and within it, walked toward the mean slowly, so no offset stays behind
+            dt_s = min(max(stamp_s - self._last_stamp_s, 0.0), 0.1)
+            u = quat.log(quat.mul(q_mean, quat.conj(hold[1])))  # hold → mean, half-angle vector (rad)
+            u = _toward(np.zeros(3), u, 0.5 * FOLLOW_RAD_S * dt_s)
+            self._hold = hold = (_toward(hold[0], p_mean, FOLLOW_M_S * dt_s),
+                                 quat.normalize(quat.mul(quat.exp(u), hold[1])))
+        self._last_stamp_s = float(stamp_s)
         self.held = True
         return RestHoldOutput(hold[0], hold[1], True)
 
+
+def _toward(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
+    """``a`` moved toward ``b`` by at most ``step`` (Euclidean)."""
+    d = b - a
+    n = float(np.linalg.norm(d))
+    return b.copy() if n <= step else a + d * (step / n)
