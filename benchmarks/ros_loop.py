@@ -70,6 +70,11 @@ _IK_BENCH = {"gripper_backend": "none", "grasp_dwell_s": 10.0, "follow_timeout_s
 # No target feedforward and no stand-off: the command is zero again ~10 ms after the bottle is back, so a
 # window holds hundreds of steps (with them it rings for ~0.5 s; the code path per tick is the same).
 _DS_BENCH = {"use_target_twist": False, "standoff_m": 0.0}
+# The probe's bottle is posed so that its grasp pose is the held arm's TCP (tool down: the bottle on its
+# side, _bottle_at_tcp). As a symmetric object its grasp would be turned about the bottle's axis to the
+# approach the arm suits (90° here), and the command would never be zero: the bottle is not symmetric here
+# (as for any object without an axis of symmetry; the code path per tick is the same).
+_TARGET_BENCH = {"object_symmetry_axis": [0.0, 0.0, 0.0]}
 
 
 # =============================================================================== child processes
@@ -502,13 +507,14 @@ def _children(s: Setting, model: Path) -> dict[str, list[str]]:
     rate = {"rate_hz": s.rate_hz}
     if s.setup == "separate":
         procs = {
-            "target_node": ["--params-file", str(config_file("target_node.yaml"))],
+            "target_node": ["--params-file", str(config_file("target_node.yaml")), *_p(_TARGET_BENCH)],
             "ds_node": ["--params-file", str(config_file("ds_node.yaml")),
                         *_p({**rate, **_DS_BENCH, "model_path": model})],
             "ik_node": ["--params-file", str(config_file("ik_node.yaml")), *_p({**rate, **_IK_BENCH})],
         }
     else:
-        procs = {"grasp_controller": [*_p(rate), *_p({**_DS_BENCH, "model_path": model}, "ds."), *_p(_IK_BENCH, "ik.")]}
+        procs = {"grasp_controller": [*_p(rate), *_p({**_DS_BENCH, "model_path": model}, "ds."), *_p(_IK_BENCH, "ik."),
+                                      *_p(_TARGET_BENCH, "target.")]}
     procs["ur5e_sim"] = ["--params-file", str(config_file("ur5e_sim.yaml")),
                          "-r", f"/forward_velocity_controller/commands:={IGNORED_COMMANDS}"]  # fmt: skip
     procs["echo"] = []

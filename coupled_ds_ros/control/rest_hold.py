@@ -39,13 +39,12 @@ quaternions scalar-first ``[w, x, y, z]``, times s. ``window_s = 0`` turns the h
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
-from coupled_ds_ros.core import quaternion as quat
+from coupled_ds_ros.core import rest_window_kernel
 
 __all__ = ["RestHold", "RestHoldConfig", "RestHoldOutput"]
 
@@ -98,8 +97,12 @@ class RestHold:
         problem = self.config.problem()
         if problem:
             raise ValueError(problem)
-        self._samples: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        # the window: rows [_start, _end) of preallocated arrays, oldest first (compacted when the end is reached)
+        self._t, self._p, self._q = np.zeros(256), np.zeros((256, 3)), np.zeros((256, 4))
+        self._mean_p, self._mean_q = np.zeros(3), np.zeros(4)
         self.reset()
+        if self.enabled:
+            rest_window_kernel.warm()  # compiled (or loaded) now, not in the first Vicon callback
 
     @property
     def enabled(self) -> bool:
@@ -107,7 +110,7 @@ class RestHold:
 
     def reset(self) -> None:
         """Forget the window (a re-acquisition or a gap: the history says nothing about now)."""
-        self._samples.clear()
+        self._start = self._end = 0
         self.held = False
         self._hold: tuple[np.ndarray, np.ndarray] | None = None
         self._last_stamp_s = 0.0  # stamp of the last sample that was held (s)
@@ -116,49 +119,51 @@ class RestHold:
         """One accepted sample (stamp s, increasing; position m; unit quaternion wxyz) → what to hand on."""
         if not self.enabled:
             return RestHoldOutput(p, q, False)
-        c, window = self.config, self._samples
-        window.append((float(stamp_s), np.asarray(p, dtype=float), np.asarray(q, dtype=float)))
-        while window[0][0] < stamp_s - c.window_s:
-            window.popleft()
-        span_s = stamp_s - window[0][0]
-        if span_s < _MIN_SPAN_FRACTION * c.window_s or len(window) < 4:
+        c = self.config
+        self._append(float(stamp_s), p, q)
+        t = self._t
+        while t[self._start] < stamp_s - c.window_s:
+            self._start += 1
+        n = self._end - self._start
+        if stamp_s - t[self._start] < _MIN_SPAN_FRACTION * c.window_s or n < 4:
             self.held, self._hold = False, None
             return RestHoldOutput(p, q, False)
-        ps = np.array([s[1] for s in window])
-        qs = np.array([s[2] for s in window])
-        qs *= np.where(qs @ qs[-1] < 0.0, -1.0, 1.0)[:, None]  # one hemisphere: q and −q are one rotation
-        p_mean, q_mean = ps.mean(axis=0), quat.normalize(qs.sum(axis=0))
-        half = len(window) // 2
-        q_old, q_new = quat.normalize(qs[:half].sum(axis=0)), quat.normalize(qs[half:].sum(axis=0))
-        drift = LEAVE_DRIFT_FACTOR if self._hold is not None else 1.0  # hysteresis
-        at_rest = (
-            float(np.max(np.linalg.norm(ps - p_mean, axis=1))) <= c.radius_m
-            and float(np.max(quat.distance(qs, q_mean))) <= c.radius_rad
-            and float(np.linalg.norm(ps[half:].mean(axis=0) - ps[:half].mean(axis=0))) <= drift * c.drift_m
-            and float(quat.distance(q_new, q_old)) <= drift * c.drift_rad
-        )
+        p_mean, q_mean = self._mean_p, self._mean_q
+        spread_m, spread_rad, drift_m, drift_rad = rest_window_kernel.window_stats(
+            self._p[self._start:self._end], self._q[self._start:self._end], p_mean, q_mean)
+        leave = LEAVE_DRIFT_FACTOR if self._hold is not None else 1.0  # hysteresis
+        at_rest = (spread_m <= c.radius_m and spread_rad <= c.radius_rad
+                   and drift_m <= leave * c.drift_m and drift_rad <= leave * c.drift_rad)
         if not at_rest:
             self.held, self._hold = False, None
             return RestHoldOutput(p, q, False)
+        dt_s = min(max(stamp_s - self._last_stamp_s, 0.0), 0.1) if self._hold is not None else 0.0
         if self._hold is None:
-            self._last_stamp_s = float(stamp_s)
+            self._hold = (p_mean.copy(), q_mean.copy())  # rest began: hold the mean
         hold = self._hold
-        if (hold is None or float(np.linalg.norm(p_mean - hold[0])) > c.drift_m
-                or float(quat.distance(q_mean, hold[1])) > c.drift_rad):
-            self._hold = hold = (p_mean, q_mean)  # (re-)centred at once when the mean left the deadband
-        else:  # ... and within it, walked toward the mean slowly, so no offset stays behind
-            dt_s = min(max(stamp_s - self._last_stamp_s, 0.0), 0.1)
-            u = quat.log(quat.mul(q_mean, quat.conj(hold[1])))  # hold → mean, half-angle vector (rad)
-            u = _toward(np.zeros(3), u, 0.5 * FOLLOW_RAD_S * dt_s)
-            self._hold = hold = (_toward(hold[0], p_mean, FOLLOW_M_S * dt_s),
-                                 quat.normalize(quat.mul(quat.exp(u), hold[1])))
+        # re-centred at once when the mean left the deadband, else walked toward it slowly (no offset stays)
+        rest_window_kernel.move_hold(hold[0], hold[1], p_mean, q_mean, c.drift_m, c.drift_rad,
+                                     FOLLOW_M_S * dt_s, FOLLOW_RAD_S * dt_s)
         self._last_stamp_s = float(stamp_s)
         self.held = True
-        return RestHoldOutput(hold[0], hold[1], True)
+        return RestHoldOutput(hold[0].copy(), hold[1].copy(), True)
 
+    def _append(self, stamp_s: float, p: np.ndarray, q: np.ndarray) -> None:
+        """Add a sample at the window's end (room made by moving the window to the front, or doubling)."""
+        if self._end == len(self._t):
+            n = self._end - self._start
+            if n >= len(self._t) // 2:  # more than half full: grow
+                size = 2 * len(self._t)
+                self._t = np.concatenate([self._t[self._start:self._end], np.zeros(size - n)])
+                self._p = np.concatenate([self._p[self._start:self._end], np.zeros((size - n, 3))])
+                self._q = np.concatenate([self._q[self._start:self._end], np.zeros((size - n, 4))])
+            else:
+                self._t[:n], self._p[:n], self._q[:n] = (self._t[self._start:self._end], self._p[self._start:self._end],
+                                                         self._q[self._start:self._end])
+            self._start, self._end = 0, n
+        i = self._end
+        self._t[i] = stamp_s
+        self._p[i] = p
+        self._q[i] = q
+        self._end += 1
 
-def _toward(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
-    """``a`` moved toward ``b`` by at most ``step`` (Euclidean)."""
-    d = b - a
-    n = float(np.linalg.norm(d))
-    return b.copy() if n <= step else a + d * (step / n)

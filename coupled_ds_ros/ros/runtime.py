@@ -360,9 +360,10 @@ def warm_compiled_kernels() -> str:
                        DSSettings(fit=FitSettings(iterations=5)))  # fmt: skip
     ds.evaluator()  # compiles ds_twist and what it calls
     ds.rollout(ds.demo.x[:1], ds.demo.q[:1], duration_s=0.05)
-    from coupled_ds_ros.core import dls_kernel, ds_step_kernel, ur5e_fk_kernel
+    from coupled_ds_ros.core import dls_kernel, ds_step_kernel, rest_window_kernel, ur5e_fk_kernel
 
     dls_kernel.warm()  # the IK's damped least squares (ik_node, grasp_controller)
+    rest_window_kernel.warm()  # the rest hold's window (target_node, grasp_controller)
     ur5e_fk_kernel.warm()  # the arm's TCP pose and Jacobian (ik_node, grasp_controller)
     ds_step_kernel.warm(ds.evaluator().kernel_args)  # the DS tick's frame maths (ds_node, grasp_controller)
     return f"numba kernels compiled or loaded from the cache in {time.perf_counter() - t0:.1f} s"
