@@ -35,16 +35,21 @@ from rclpy.context import Context
 
 from coupled_ds_ros.core.coupled_ds import CoupledDS
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES, ArmKinematics
+from coupled_ds_ros.ros import ds_node as dsn
+from coupled_ds_ros.ros import ik_params as ikp
 from faults.cases import CYCLE_S, IK_STOP_RAMP_S, SLACK_S, Outcome
 from faults.recorder import RAMP_SLACK_S, Recorder
 
 RATE_HZ = 250.0
 IK_COMMAND_TIMEOUT_S = 0.1
-IK_ACCEL_LIMIT_RAD_S2 = 10.0  # ik_node's joint_accel_limit_rad_s2 default (these runs do not change it)
-#: ds_node's target_timeout_s (its default): the DS holds still once the target is this old
-DS_TARGET_TIMEOUT_S = 0.25
-#: the DS's linear speed limit (m/s, ds_node's max_linear_speed_m_s default): the TCP moves no faster
-DS_MAX_LINEAR_M_S = 0.25
+#: the nodes' shipped defaults these runs rely on (they do not change them): read from the declarations
+_IK_DEFAULTS = {spec.name: spec.default for spec in ikp.PARAM_SPECS}
+_DS_DEFAULTS = {spec.name: spec.default for spec in dsn.PARAMS}
+IK_ACCEL_LIMIT_RAD_S2 = float(_IK_DEFAULTS["joint_accel_limit_rad_s2"])
+#: ds_node's target_timeout_s: the DS holds still once the target is this old
+DS_TARGET_TIMEOUT_S = float(_DS_DEFAULTS["target_timeout_s"])
+#: the DS's linear speed limit (m/s, ds_node's max_linear_speed_m_s): the TCP moves no faster
+DS_MAX_LINEAR_M_S = float(_DS_DEFAULTS["max_linear_speed_m_s"])
 #: the starved cases inject their fault while some joint is commanded at least this fast (rad/s): a stop from
 #: speed, not from the slow last centimetres
 STARVED_FAULT_SPEED_RAD_S = 0.3
