@@ -224,8 +224,8 @@
     ik.gripper_resend_period_s: 0.2
     # socket backend: SPE register, 0 (20 mm/s) to 255 (150 mm/s)
     ik.gripper_speed: 255
-    # socket backend: FOR register, 0 (20 N) to 255 (235 N)
-    ik.gripper_force: 150
+    # socket backend: FOR register, 0 (20 N) to 255 (235 N) per pad; 50 = 62 N, over 3x what holds a 1 kg bottle at friction 0.3 (docs/physics_models.md)
+    ik.gripper_force: 50
     # socket backend: POS register for close (255 = fully closed)
     ik.gripper_socket_closed_position: 255
     # socket backend: POS register for open (0 = fully open)

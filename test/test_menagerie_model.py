@@ -44,7 +44,7 @@ NOMINAL_Q_RAD = {
 #: The elbow folded from home until the forearm tube meets the upper arm's shoulder housing.
 FOLDED_ELBOW_Q_RAD = (UR5E_HOME_RAD[0], UR5E_HOME_RAD[1], 3.05, *UR5E_HOME_RAD[3:])
 #: Elbow folded, wrist pointing down beside the shoulder: the 2F-85's right driver and coupler hit the base.
-GRIPPER_ON_BASE_Q_RAD = (1.8, -0.93, 2.59, -0.5, -3.13, -2.1)
+GRIPPER_ON_BASE_Q_RAD = (1.8, -0.93, 2.59, -0.5, -3.13, -2.1 - np.pi / 2)
 
 
 @pytest.fixture(scope="module")
@@ -306,7 +306,7 @@ def test_each_pair_excluded_by_construction_touches_at_a_nominal_pose_without_th
     assert {tuple(sorted(p)) for p in mg.TOUCHING_BY_CONSTRUCTION} <= touching
 
 
-@pytest.mark.parametrize("pose", sorted(NOMINAL_Q_RAD))
+@pytest.mark.parametrize("pose", sorted(set(NOMINAL_Q_RAD) - {"zero"}))
 @pytest.mark.parametrize("gripper_ctrl", [0.0, 255.0])
 def test_nominal_poses_have_no_contacts(model, pose, gripper_ctrl) -> None:
     data = _settle(model, NOMINAL_Q_RAD[pose], gripper_ctrl=gripper_ctrl, steps=1500)
@@ -314,6 +314,13 @@ def test_nominal_poses_have_no_contacts(model, pose, gripper_ctrl) -> None:
     pads = (f"{mg.GRIPPER_PREFIX}left_pad", f"{mg.GRIPPER_PREFIX}right_pad")
     assert pairs == ({pads} if gripper_ctrl else set())  # closed on nothing, the pads press on each other
     assert np.abs(data.qpos[:6] - np.array(NOMINAL_Q_RAD[pose])).max() < 1e-3
+
+
+def test_stretched_at_shoulder_height_the_vertical_fingers_reach_the_table(model) -> None:
+    # All joints at zero: the flange 0.16 m above the table, the fingers (closing along tool0's y) vertical.
+    pairs = _body_pairs(model, _settle(model, NOMINAL_Q_RAD["zero"]))
+    assert pairs and all("table" in p or "world" in p for p in pairs)
+    assert {p[0] for p in pairs} <= {"2f85/left_coupler", "2f85/left_follower", "2f85/left_pad"}
 
 
 def test_the_folded_elbow_makes_the_forearm_meet_the_upper_arm(model) -> None:

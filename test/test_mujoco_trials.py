@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 pytest.importorskip("mujoco")
 
 from coupled_ds_ros.sim.mujoco.carry import CarryPath, static_carry
+from coupled_ds_ros.sim.mujoco.objects import BottleSpec
 from coupled_ds_ros.sim.mujoco.outcome import Failure
-from coupled_ds_ros.sim.mujoco.trial import TrialSpec, run_trial
+from coupled_ds_ros.sim.mujoco.scene import SceneConfig
+from coupled_ds_ros.sim.mujoco.trial import GripperRegisters, LockstepRun, TrialSpec, run_trial
 from coupled_ds_ros.sim.mujoco.world import Push
 
 # A person brings the bottle from the right, slowly, and puts it down at (0.7, 0, 0.1) after 4 s.
@@ -51,3 +55,20 @@ def test_a_wrong_object_model_drives_a_finger_into_the_bottle_and_the_outcome_sa
     assert r.failure in (Failure.PUSHED_AWAY, Failure.KNOCKED_OVER)
     assert r.outcome["max_touch_before_close_n"] > 2.0 or r.outcome["max_tilt_before_close_deg"] > 5.0
     assert r.outcome["close_time_s"] is None  # it never got to close
+
+
+def test_a_heavy_slippery_bottle_slips_out_at_for_0_and_the_shipped_grip_force_holds_it() -> None:
+    # 1 kg, Ø 50 mm, friction 0.3: FOR 0 (20 N per pad, 12 N of friction for 9.8 N of weight and the lift's
+    # acceleration) lets it slide out; ik_node's default FOR holds it. The criterion can fail.
+    bottle = BottleSpec(diameter_m=0.05, height_m=0.15, mass_kg=1.0, friction=0.3)
+    carry = static_carry(np.array([0.7, 0.0, bottle.rest_z_m]))
+    shipped = GripperRegisters.from_defaults()
+    weak = dataclasses.replace(shipped, force=0)
+    results = {}
+    for name, registers in (("for_0", weak), ("shipped", shipped)):
+        spec = TrialSpec(seed=4, carry=carry, push=None, budget_after_release_s=8.0, gripper_registers=registers)
+        results[name] = LockstepRun(spec, scene=SceneConfig(bottle=bottle)).run()
+    assert results["for_0"].failure == Failure.SLIPPED, results["for_0"].outcome
+    assert results["for_0"].outcome["close_time_s"] is not None  # it did close on the bottle
+    assert results["shipped"].success, results["shipped"].outcome
+    assert results["shipped"].outcome["max_slip_m"] < 0.003

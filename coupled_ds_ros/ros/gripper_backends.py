@@ -58,7 +58,8 @@ GRIPPER_PARAM_SPECS: tuple[ParamSpec, ...] = (
     P("gripper_resend_period_s", 0.2, "topic backend: re-send the last command this often so a controller "
       "that starts or restarts later still gets it (0: never)", "s", 0.0, 10.0),
     P("gripper_speed", 255, "socket backend: SPE register, 0 (20 mm/s) to 255 (150 mm/s)", "", 0, 255),
-    P("gripper_force", 150, "socket backend: FOR register, 0 (20 N) to 255 (235 N)", "", 0, 255),
+    P("gripper_force", 50, "socket backend: FOR register, 0 (20 N) to 255 (235 N) per pad; 50 = 62 N, over 3x what "
+      "holds a 1 kg bottle at friction 0.3 (docs/physics_models.md)", "", 0, 255),
     P("gripper_socket_closed_position", 255, "socket backend: POS register for close (255 = fully closed)",
       "", 0, 255),
     P("gripper_socket_open_position", 0, "socket backend: POS register for open (0 = fully open)", "", 0, 255),

@@ -11,19 +11,20 @@ top is the plane z = 0. Quaternions scalar-first ``[w, x, y, z]`` (MuJoCo's orde
 What :func:`build_spec` changes in the Menagerie models (and nothing else):
 
 - **Mounting.** Menagerie's world is the UR controller's ``base`` frame (DH frame 0); the arm is turned
-  by π about z so that the world is ``base_link``, as in ``urdf/ur5e.urdf`` and :mod:`.scene`.
+  by π about z so that the world is ``base_link``, as in ``urdf/ur5e.urdf`` and the rest of the package.
 - **Link lengths** (``ArmModelConfig.dh_link_lengths``): Menagerie rounds the UR5e to the millimetre
   (d1 0.163, a3 0.392, d4 0.134, d5 0.1, d6 0.1 m), which moves the flange by up to 1.5 mm. The five
   body/site offsets of :data:`DH_CORRECTIONS` are set to Universal Robots' DH figures (the ones of
   ``urdf/ur5e.urdf``), so the simulated arm is the arm the controller's kinematics model.
 - **Actuators.** Menagerie's six position servos are replaced by the UR velocity interface of
-  :mod:`.scene` (per joint ``<joint>_servo``, an ``intvelocity`` actuator: the commanded velocity is
+  today's UR driver interface (per joint ``<joint>_servo``, an ``intvelocity`` actuator: the commanded velocity is
   integrated into a set-point clamped to the joint range, force ``kp (setpoint − q)``; and
   ``<joint>_damper``, a ``velocity`` actuator ``kv (q̇_cmd − q̇)`` on the same command). The command is a
   ``ctrl`` value, so the last one persists, like ``forward_velocity_controller``. Gravity is compensated
   through the actuators and the sum is clamped to the joint's torque limit, Menagerie's ``forcerange``
   (150 N m shoulder and elbow, 28 N m wrists: Universal Robots' maximum joint torques).
-- **Gripper.** The 2F-85 is attached at Menagerie's ``attachment_site`` (wrist_3_link) with the prefix
+- **Gripper.** The 2F-85 is attached at Menagerie's ``attachment_site`` (wrist_3_link), turned by
+  :data:`GRIPPER_YAW_IN_TOOL0_RAD` about its z so the fingers close along tool0's y, with the prefix
   :data:`GRIPPER_PREFIX`; its linkage, tendon, equality constraints, pad friction and its actuator
   ``2f85/fingers_actuator`` (ctrl 0–255) are Menagerie's. Its bodies are gravity compensated like the
   arm's (the UR controller's payload setting).
@@ -48,7 +49,6 @@ import numpy as np
 from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.kinematics import UR_JOINT_NAMES
 from coupled_ds_ros.paths import urdf_file
-from coupled_ds_ros.sim.mujoco.scene import SceneConfig
 
 GRIPPER_PREFIX = "2f85/"
 #: Menagerie's flange site on wrist_3_link (z out of the flange: the URDF's ``tool0``).
@@ -62,6 +62,10 @@ GRIPPER_ACTUATOR = GRIPPER_PREFIX + "fingers_actuator"
 #: (:func:`pad_centre_in_tool0_m`; test/test_menagerie_model.py measures it again). The shipped TCP,
 #: ``ROBOTIQ_2F85_TCP_OFFSET_M`` in core/kinematics.py (0.15 m along z), is 4.6 mm short of it.
 PAD_CENTRE_IN_TOOL0_M: tuple[float, float, float] = (0.0, 0.0, 0.1546)
+#: The 2F-85 is mounted turned by this about the flange's z (rad): its fingers then close along tool0's y, the
+#: package's convention (target_node's default grasp offset closes the fingers along y of the grasp frame = the
+#: TCP frame, whose axes are tool0's). Menagerie's own attachment (0) closes them along tool0's x.
+GRIPPER_YAW_IN_TOOL0_RAD = 0.5 * np.pi
 #: UR's rotation of Menagerie's world (the controller's ``base`` frame) into ``base_link``: π about z.
 BASE_IN_BASE_LINK_WXYZ: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
 #: (kind, name, Menagerie's position in the parent body, the DH position), m. d1 = 0.1625, a3 = 0.3922,
@@ -99,6 +103,10 @@ EXCLUDED_BODY_PAIRS: tuple[tuple[str, str], ...] = (("base", "shoulder_link"),)
 #: folds (|elbow| ≳ 2.9 rad). Geom names: ``<link>_collision<k>``, k in Menagerie's order of the link's
 #: collision geoms.
 ADJACENT_CONTACT_PAIRS: tuple[tuple[str, str], ...] = (("forearm_link_collision1", "upper_arm_link_collision0"),)
+#: The UR velocity servo's gains per joint (N m/rad, N m s/rad): the stiffness is the arm's only compliance (a
+#: ~100 N push on the wrist moves the TCP by centimetres, as on a real UR).
+SERVO_KP: tuple[float, ...] = (2000.0, 2000.0, 2000.0, 200.0, 200.0, 200.0)
+SERVO_KV: tuple[float, ...] = (100.0, 100.0, 70.0, 8.0, 8.0, 6.0)
 #: The arm links whose Menagerie collision geoms are named ``<link>_collision<k>``.
 ARM_LINKS: tuple[str, ...] = ("shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link",
                               "wrist_3_link")
@@ -108,16 +116,16 @@ ARM_LINKS: tuple[str, ...] = ("shoulder_link", "upper_arm_link", "forearm_link",
 class ArmModelConfig:
     """What :func:`build_spec` builds; units in the names.
 
-    ``servo_kp`` / ``servo_kv`` per UR joint (N m/rad, N m s/rad), :mod:`.scene`'s by default.
+    ``servo_kp`` / ``servo_kv`` per UR joint (N m/rad, N m s/rad), :data:`SERVO_KP` / :data:`SERVO_KV` by default.
     ``dh_link_lengths``: Universal Robots' DH link lengths (True) or Menagerie's rounded ones.
     """
 
     timestep_s: float = 0.001
-    servo_kp: tuple[float, ...] = SceneConfig.servo_kp
-    servo_kv: tuple[float, ...] = SceneConfig.servo_kv
+    servo_kp: tuple[float, ...] = SERVO_KP
+    servo_kv: tuple[float, ...] = SERVO_KV
     dh_link_lengths: bool = True
     table: bool = True
-    table_friction: float = SceneConfig.bottle_friction
+    table_friction: float = 0.5
 
     def __post_init__(self) -> None:
         if len(self.servo_kp) != 6 or len(self.servo_kv) != 6:
@@ -143,7 +151,7 @@ def menagerie_files() -> tuple[Path, Path]:
 
 
 def urdf_velocity_limits_rad_s(urdf_path: Path | None = None) -> dict[str, float]:
-    """Per UR joint the ``<limit velocity>`` of ``urdf/ur5e.urdf`` (rad/s), as :mod:`.scene` uses it."""
+    """Per UR joint the ``<limit velocity>`` of ``urdf/ur5e.urdf`` (rad/s); the command range is twice it."""
     root = ET.fromstring(Path(urdf_path or urdf_file("ur5e.urdf")).read_text(encoding="utf-8"))
     limits = {j.get("name"): float(j.find("limit").get("velocity")) for j in root.findall("joint")
               if j.get("name") in UR_JOINT_NAMES}
@@ -204,7 +212,11 @@ def build_spec(cfg: ArmModelConfig | None = None):  # -> mujoco.MjSpec
     tcp_in_wrist_3 = np.array(flange.pos) + quat.rotate(flange_in_wrist_3, np.array(PAD_CENTRE_IN_TOOL0_M))
     wrist_3.add_site(name=TCP_SITE, pos=tcp_in_wrist_3, quat=flange.quat, size=[0.004, 0.004, 0.004],
                      rgba=[1.0, 0.0, 0.0, 1.0])
-    spec.attach(gripper, site=flange, prefix=GRIPPER_PREFIX)
+    # The 2F-85 turned about the flange axis so that its fingers close along tool0's y (GRIPPER_YAW_IN_TOOL0_RAD).
+    yaw = quat.exp(np.array([0.0, 0.0, 0.5 * GRIPPER_YAW_IN_TOOL0_RAD]))
+    mount = wrist_3.add_site(name="gripper_mount", pos=flange.pos, quat=quat.mul(flange_in_wrist_3, yaw),
+                             size=[0.001, 0.001, 0.001])
+    spec.attach(gripper, site=mount, prefix=GRIPPER_PREFIX)
 
     for body in spec.bodies:
         if body.name != "world":

@@ -96,7 +96,8 @@ class Robotiq2f85Registers:
         self._gripper_geom = np.array([model.geom_bodyid[g] in gripper_bodies for g in range(model.ngeom)])
         self.request = Request(pos=0, spe=255, force=0, gto=0)
         self.setpoint = self.position_counts(data)
-        self._start = self.setpoint
+        #: where the fingers were when the last request came (counts): above POS = the request opens
+        self.start_counts = self.setpoint
         self._stopped_s = 0.0
         self.obj = OBJ_MOVING
 
@@ -104,13 +105,17 @@ class Robotiq2f85Registers:
         """Write the registers (as one ``SET POS … SPE … FOR … GTO …``); the motion starts at the next step,
         from where the fingers are (a set-point left ahead of fingers blocked by an object is dropped)."""
         self.request = request
-        self._start = self.setpoint = self.position_counts(data)  # from where the fingers are
+        self.start_counts = self.setpoint = self.position_counts(data)  # from where the fingers are
         self._stopped_s = 0.0
         self.obj = OBJ_MOVING
 
     def position_counts(self, data) -> float:
         """The fingers' position (counts, 0 open … 255 closed) from the mean driver angle."""
         return float(np.mean(data.qpos[self._qadr])) * 255.0 / DRIVER_CLOSED_RAD
+
+    def speed_counts_per_s(self, data) -> float:
+        """The fingers' speed (counts/s, positive closing) from the mean driver velocity."""
+        return float(np.mean(data.qvel[self._vadr])) * 255.0 / DRIVER_CLOSED_RAD
 
     def touching_object(self, data) -> bool:
         """A 2F-85 geom touches a geom that is not the 2F-85's (an object, the table, the arm)."""
@@ -145,7 +150,7 @@ class Robotiq2f85Registers:
         ramp_done = self.setpoint == r.pos
         if self._stopped_s >= SETTLE_S and abs(position - r.pos) > AT_POSITION_COUNTS:
             if self.touching_object(data):
-                return OBJ_STOPPED_CLOSING if r.pos > self._start else OBJ_STOPPED_OPENING
+                return OBJ_STOPPED_CLOSING if r.pos > self.start_counts else OBJ_STOPPED_OPENING
             if ramp_done:
                 return OBJ_AT_POSITION  # as far as the fingers go with nothing in the way
         return OBJ_MOVING

@@ -44,8 +44,10 @@ from coupled_ds_ros.core import quaternion as quat
 from coupled_ds_ros.core.coupled_ds import CoupledDS
 from coupled_ds_ros.core.frames import RigidTransform
 from coupled_ds_ros.core.kinematics import UR5E_HOME_RAD, UR_JOINT_NAMES, ArmKinematics, DlsConfig
+from coupled_ds_ros.sim.fake_urcap import OBJ_AT_POSITION, OBJ_MOVING, OBJ_STOPPED_CLOSING, OBJ_STOPPED_OPENING
 from coupled_ds_ros.sim.mujoco.carry import CarryPath, random_carry
 from coupled_ds_ros.sim.mujoco.outcome import Criterion, OutcomeMonitor
+from coupled_ds_ros.sim.mujoco.robotiq_registers import Request
 from coupled_ds_ros.sim.mujoco.scene import SceneConfig
 from coupled_ds_ros.sim.mujoco.vicon import VICON_FRAME_ID, ViconModel
 from coupled_ds_ros.sim.mujoco.world import PUSH_LINKS, PhysicsWorld, Push
@@ -99,8 +101,8 @@ class TrialSpec:
     vicon_dropouts_s: tuple[tuple[float, float], ...] = ()
     lift_m: float = 0.10
     lift_speed_m_s: float = 0.05
-    gripper_speed_m_s: float = 0.1
-    gripper_force_n: float = 60.0
+    #: what the gripper backend writes (None: ik_node's socket backend defaults)
+    gripper_registers: GripperRegisters | None = None
     budget_after_release_s: float = 10.0
     q0_rad: tuple[float, ...] = Q0_RAD
 
@@ -198,32 +200,52 @@ def node_configs(lift_m: float | None = None, lift_speed_m_s: float | None = Non
                        kin, overrides, target_params.extrapolation_from(tv))
 
 
-class PhysicsGripper:
-    """The simulated 2F-85 as a non-blocking :class:`~coupled_ds_ros.control.gripper.GripperBackend`.
+@dataclass(frozen=True)
+class GripperRegisters:
+    """What ik_node's socket backend writes to the 2F-85 (its parameter defaults, counts 0–255): ``SET POS … SPE …
+    FOR … GTO 1`` with POS ``gripper_socket_closed_position`` / ``gripper_socket_open_position``, SPE
+    ``gripper_speed``, FOR ``gripper_force``; it waits ``gripper_motion_timeout_s`` (s) for OBJ ≠ 0."""
 
-    :meth:`close` / :meth:`open` stop the arm (zero velocity command), command the fingers and call
-    ``advance(phase)`` (one 2 ms tick of the world, the person's hand, the Vicon and the outcome monitor,
-    without the controller) until the fingers have stood still for ``settle_s`` or ``timeout_s`` passed;
-    the close reports ``object_detected`` from the fingers (stopped short of closed with both pads on the
-    bottle), as the Robotiq socket backend reads ``gOBJ``.
+    closed: int
+    opened: int
+    speed: int
+    force: int
+    motion_timeout_s: float
+
+    @classmethod
+    def from_defaults(cls) -> GripperRegisters:
+        from coupled_ds_ros.ros import gripper_backends
+
+        v = {s.name: s.default for s in gripper_backends.GRIPPER_PARAM_SPECS}
+        return cls(v["gripper_socket_closed_position"], v["gripper_socket_open_position"], v["gripper_speed"],
+                   v["gripper_force"], float(v["gripper_motion_timeout_s"]))
+
+
+class PhysicsGripper:
+    """The simulated 2F-85 as a non-blocking :class:`~coupled_ds_ros.control.gripper.GripperBackend` that
+    speaks to it as the Robotiq socket backend does (``coupled_ds_ros/ros/urcap_client.py``).
+
+    :meth:`close` / :meth:`open` stop the arm (zero velocity command), write ``SET POS SPE FOR GTO 1`` to the
+    simulated registers and call ``advance(phase)`` (one 2 ms tick of the world, the person's hand, the Vicon and
+    the outcome monitor, without the controller) until OBJ is not 0 (the fingers stopped) or the motion timeout
+    passed. As the socket backend reads it: OBJ 2 after a close is an object detected, OBJ 3 a close on nothing
+    (a missed grasp); OBJ 3 after an open is opened, OBJ 1 an open blocked by a contact.
 
     Args:
         world: the physics world.
         advance: called once per tick while the fingers move, with ``"closing"`` or ``"retry"``.
-        speed_m_s: gap speed (0.02–0.15 m/s); ``force_n``: grip force per pad (20–235 N).
+        registers: POS / SPE / FOR written (ik_node's socket defaults unless given).
         on_close: called at the start of each close (e.g. to record the pose error).
     """
 
     name = "mujoco"
     blocking = False
 
-    def __init__(self, world: PhysicsWorld, advance: Callable[[str], None], speed_m_s: float = 0.1,
-                 force_n: float = 60.0, settle_s: float = 0.05, timeout_s: float = 2.0,
-                 on_close: Callable[[], None] | None = None) -> None:
+    def __init__(self, world: PhysicsWorld, advance: Callable[[str], None],
+                 registers: GripperRegisters | None = None, on_close: Callable[[], None] | None = None) -> None:
         self.world = world
         self.advance = advance
-        self.speed_m_s, self.force_n = speed_m_s, force_n
-        self.settle_s, self.timeout_s = settle_s, timeout_s
+        self.registers = registers or GripperRegisters.from_defaults()
         self.on_close = on_close
         self.closes = 0
         self.opens = 0
@@ -232,35 +254,34 @@ class PhysicsGripper:
         self.closes += 1
         if self.on_close is not None:
             self.on_close()
-        self.world.command_velocity(np.zeros(6))
-        self.world.close_gripper(self.speed_m_s, self.force_n)
-        moved = self._wait("closing")
-        g = self.world.gripper_status()
-        what = "on the bottle" if g.object_detected else "on nothing"
-        return GripperResult(moved, f"gripper closed {what} (gap {g.gap_m * 1000:.0f} mm)"
-                             if moved else "gripper close timed out", g.object_detected)
+        obj = self._move(self.registers.closed, "closing")
+        gap_mm = self.world.gripper_status().gap_m * 1000
+        if obj == OBJ_STOPPED_CLOSING:
+            return GripperResult(True, f"object detected (OBJ 2), gap {gap_mm:.0f} mm", True)
+        if obj == OBJ_AT_POSITION:
+            return GripperResult(True, f"closed on nothing (OBJ 3), gap {gap_mm:.0f} mm: missed grasp", False)
+        return GripperResult(False, f"gripper close ended with OBJ {obj}" if obj is not None
+                             else "gripper close timed out (OBJ stayed 0)")
 
     def open(self) -> GripperResult:
         self.opens += 1
-        self.world.command_velocity(np.zeros(6))
-        self.world.open_gripper(self.speed_m_s, self.force_n)
-        moved = self._wait("retry")
-        return GripperResult(moved, "gripper opened" if moved else "gripper open timed out")
+        obj = self._move(self.registers.opened, "retry")
+        if obj == OBJ_AT_POSITION:
+            return GripperResult(True, "opened (OBJ 3)")
+        return GripperResult(False, "opening blocked by a contact (OBJ 1)" if obj == OBJ_STOPPED_OPENING
+                             else "gripper open timed out (OBJ stayed 0)", obj == OBJ_STOPPED_OPENING)
 
-    def _wait(self, phase: str) -> bool:
-        """Step until the fingers stood still for ``settle_s``; False on timeout."""
+    def _move(self, pos: int, phase: str) -> int | None:
+        """Write the registers and step until OBJ ≠ 0; the OBJ value, or None on the motion timeout."""
+        r = self.registers
+        self.world.command_velocity(np.zeros(6))
+        self.world.gripper_request(Request(pos=pos, spe=r.speed, force=r.force, gto=1))
         t0 = self.world.time_s
-        still_since: float | None = None
-        while self.world.time_s - t0 < self.timeout_s:
+        while self.world.time_s - t0 < r.motion_timeout_s:
             self.advance(phase)
-            now = self.world.time_s
-            if self.world.gripper_status().moving:
-                still_since = None
-            elif still_since is None:
-                still_since = now
-            elif now - still_since >= self.settle_s:
-                return True
-        return False
+            if self.world.gripper.obj != OBJ_MOVING:
+                return self.world.gripper.obj
+        return None
 
 
 #: IkSupervisor phase → the outcome monitor's phase (coupled_ds_ros.sim.mujoco.outcome).
@@ -342,8 +363,7 @@ class LockstepRun:
         self.vicon = ViconModel(noise_m=spec.vicon_noise_m, noise_rad=spec.vicon_noise_rad,
                                 origin_error_m=spec.vicon_origin_error_m, dropouts_s=spec.vicon_dropouts_s,
                                 seed=spec.seed)
-        self.gripper = PhysicsGripper(self.world, self._advance, spec.gripper_speed_m_s, spec.gripper_force_n,
-                                      on_close=self._on_close)
+        self.gripper = PhysicsGripper(self.world, self._advance, spec.gripper_registers, on_close=self._on_close)
         self.loop = GraspLoop(TargetMonitor(cfg.tracker, cfg.target_timeout_s, cfg.extrapolation),
                               DsController(ds or default_ds(), cfg.ds),
                               IkSupervisor(cfg.kinematics, cfg.ik, cfg.dls, self.gripper, workspace=cfg.workspace))
