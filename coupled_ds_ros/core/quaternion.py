@@ -51,6 +51,8 @@ def mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Hamilton product ``p ⊗ q`` of scalar-first quaternions, shape ``(..., 4)``."""
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
+    if p.ndim == 1 and q.ndim == 1:  # one pair (the per-tick case): no stacking, ~10x faster
+        return np.array(hamilton(*p, *q))
     return np.stack(hamilton(*np.moveaxis(p, -1, 0), *np.moveaxis(q, -1, 0)), axis=-1)
 
 
@@ -121,6 +123,8 @@ def rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors ``v`` (shape ``(..., 3)``) by ``q``: ``R(q) v``."""
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
+    if q.ndim == 1 and v.ndim == 1:  # one vector (the per-tick case): no broadcasting, ~10x faster
+        return np.array(rotate_components(*q, *v))
     lead = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
     q, v = np.broadcast_to(q, (*lead, 4)), np.broadcast_to(v, (*lead, 3))
     return np.stack(rotate_components(*np.moveaxis(q, -1, 0), *np.moveaxis(v, -1, 0)), axis=-1)

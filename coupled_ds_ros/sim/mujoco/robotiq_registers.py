@@ -46,6 +46,7 @@ GRIP_FORCE_RANGE_N = (20.0, 235.0)
 PAD_FORCE_PER_TENDON_FORCE: tuple[tuple[float, float], ...] = (
     (0.056, 10.85), (0.130, 10.05), (0.229, 9.34), (0.323, 8.96), (0.414, 8.75), (0.547, 8.65),
 )
+_RATIO_ANGLES, _RATIOS = (np.array(c) for c in zip(*PAD_FORCE_PER_TENDON_FORCE, strict=True))
 #: Menagerie's driver angle at ctrl 255 (rad): counts = driver angle · 255 / this.
 DRIVER_CLOSED_RAD = 0.8
 #: The fingers count as stopped below this driver speed (rad/s) for :data:`SETTLE_S`.
@@ -119,16 +120,16 @@ class Robotiq2f85Registers:
 
     def touching_object(self, data) -> bool:
         """A 2F-85 geom touches a geom that is not the 2F-85's (an object, the table, the arm)."""
-        for c in data.contact[: data.ncon]:
-            if self._gripper_geom[c.geom1] != self._gripper_geom[c.geom2]:
-                return True
-        return False
+        if data.ncon == 0:
+            return False
+        inside = self._gripper_geom[data.contact.geom[: data.ncon]]  # (ncon, 2): each side a 2F-85 geom?
+        return bool(np.any(inside[:, 0] != inside[:, 1]))
 
     def step(self, data, dt_s: float) -> int:
         """Move the set-point by one step of ``dt_s``, set the actuator, update and return OBJ."""
         r = self.request
-        angles, ratios = zip(*PAD_FORCE_PER_TENDON_FORCE, strict=True)
-        ratio = float(np.interp(np.mean(data.qpos[self._qadr]), angles, ratios))
+        driver_rad = 0.5 * (data.qpos[self._qadr[0]] + data.qpos[self._qadr[1]])
+        ratio = float(np.interp(driver_rad, _RATIO_ANGLES, _RATIOS))
         tendon_n = grip_force_n(r.force) / ratio
         self.model.actuator_forcerange[self._act] = (-tendon_n, tendon_n)
         if r.gto == 1:

@@ -257,9 +257,10 @@ class PhysicsWorld:
     def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The controller's TCP (tool0 + ``ROBOTIQ_2F85_TCP_OFFSET_M``) in the base frame:
         ``(p (3,) m, q (4,) wxyz, w ≥ 0)``."""
-        R = self.data.site_xmat[self._tool0_site].reshape(3, 3)
-        q = quat.from_matrix(R)
-        p = self.data.site_xpos[self._tool0_site] + R @ self._tcp_in_tool0
+        xmat = self.data.site_xmat[self._tool0_site]
+        q = np.empty(4)
+        mujoco.mju_mat2Quat(q, xmat)  # scalar-first, as ours
+        p = self.data.site_xpos[self._tool0_site] + xmat.reshape(3, 3) @ self._tcp_in_tool0
         return p, (-q if q[0] < 0 else q)
 
     # ------------------------------------------------------------------ gripper
