@@ -1,8 +1,8 @@
 """The grasp in contact physics (MuJoCo): scene, physics world, carried bottle, pushes, outcome, trials.
 
-- :mod:`.scene`: the MJCF, generated from the package's own ``urdf/ur5e.urdf`` (nothing downloaded).
-- :mod:`.menagerie`: MuJoCo Menagerie's UR5e + Robotiq 2F-85 (pinned wheel) with the same velocity interface;
-  not yet what the trials run (docs/physics_models.md).
+- :mod:`.menagerie`: MuJoCo Menagerie's UR5e + Robotiq 2F-85 (pinned wheel, nothing downloaded) behind the UR
+  velocity interface (docs/physics_models.md).
+- :mod:`.scene`: that robot with the bottle, the person's hand and the cameras; :mod:`.objects`: the bottles.
 - :mod:`.robotiq_registers`: the 2F-85 registers (POS, SPE, FOR, GTO → OBJ) on the Menagerie 2F-85's actuator.
 - :mod:`.world`: :class:`~.world.PhysicsWorld`, the UR5e behind a velocity/position interface, the
   2F-85, the bottle, the person's hand, pushes, the Vicon view of the bottle.
