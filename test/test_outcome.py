@@ -8,12 +8,17 @@ import pytest
 pytest.importorskip("mujoco")
 
 from coupled_ds_ros.sim.mujoco.outcome import Failure, OutcomeMonitor, OutcomePhase
+from coupled_ds_ros.sim.mujoco.world import Contacts
 
 
 def _world(speed_rad_s: float, torque_ratio: float):
     limit = np.full(6, 150.0)
+    pose = (np.array([0.7, 0.0, 0.1]), np.array([1.0, 0.0, 0.0, 0.0]))
     return SimpleNamespace(time_s=1.0, qdot_rad_s=np.full(6, speed_rad_s), effort_limit_nm=limit,
-                           torque_demand_nm=lambda: limit * torque_ratio)
+                           torque_demand_nm=lambda: limit * torque_ratio, hand_holding=False,
+                           tcp_pose=lambda: pose, bottle_pose=lambda: pose, bottle_tilt_rad=lambda: 0.0,
+                           contacts=lambda: Contacts(0.0, 0.0, 0.0, 0.0), person_contact_n=lambda: 0.0,
+                           self_contacts=lambda: [])
 
 
 @pytest.mark.parametrize("speed, torque, speed_flag", [(4.0, 0.5, True), (1.0, 1.5, False), (4.0, 1.5, True)])
