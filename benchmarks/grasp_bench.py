@@ -28,7 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from coupled_ds_ros.sim.mujoco.outcome import Failure  # noqa: E402
+from coupled_ds_ros.sim.mujoco.outcome import Criterion, Failure  # noqa: E402
 from coupled_ds_ros.sim.mujoco.trial import (  # noqa: E402
     DEMONSTRATIONS,
     DS_OVERRIDES,
@@ -55,6 +55,11 @@ FIXES = {
                        "when the DS's turn of the gripper asks for wrist 2 at that bound, the other five joints "
                        "take the motion over and can fold the arm (shoulder pan and lift turning by radians) "
                        "instead of reaching out. Else look at the target-speed gate against the Vicon noise.",
+    Failure.SELF_COLLISION: "the arm pressed on itself or on the table (the detail names the two geoms): extend the "
+                            "IK's link clearance (link_clearance_m) to the named links, or add a self-distance "
+                            "constraint to the DLS.",
+    Failure.TOUCHED_PERSON: "the robot pressed on the person's hand or forearm: hold the approach's last centimetres "
+                            "and the close until the hand has withdrawn from the gripper by a clearance.",
     Failure.UNSAFE: "a joint torque or speed limit was exceeded (a real UR would protective-stop): a push, or a "
                     "link on something the IK's link clearance does not cover (it keeps the UR5e's elbow, "
                     "forearm and wrist housings link_clearance_m above the table top; look at the replay's "
@@ -106,6 +111,22 @@ def ik_default(name: str) -> float:
     return float(next(s.default for s in ik_params.PARAM_SPECS if s.name == name))
 
 
+def success_sentence(c: Criterion) -> str:
+    """The success criterion in one paragraph, with the numbers of ``c``."""
+    return (
+        f"Success = after the gripper stopped on the bottle (GRASPED) the arm lifted {c.lift_m * 100:g} cm along "
+        f"base z, the bottle rose ≥ {c.min_rise_fraction * 100:g} % of that with the gripper, and through the "
+        f"{c.hold_s:g} s hold and a {c.watch_s:g} s watch after it the bottle stayed in the hand: it never moved "
+        f"> {c.max_slip_m * 100:g} cm nor turned > {math.degrees(c.max_rotation_rad):g}° in the TCP frame from "
+        f"where it was at the grasp, nor sank below that rise (decided only at the end of the watch); before the "
+        f"close the robot never touched the bottle with > {c.max_touch_n:g} N, during the close no robot part but "
+        f"the pads did, and once let go the bottle never tilted > {math.degrees(c.max_tilt_rad):g}°; at no time "
+        f"a robot–robot or robot–table contact > {c.max_self_contact_n:g} N, a robot–person contact "
+        f"> {c.max_person_contact_n:g} N, a joint above {c.speed_limit_rad_s:.2f} rad/s or above its torque "
+        "limit (coupled_ds_ros/sim/mujoco/outcome.py)."
+    )
+
+
 def write_report(results: list[TrialResult], path: Path, command: str, wall_s: float, demonstration: str,
                  jobs: int = 1) -> str:
     n = len(results)
@@ -145,10 +166,7 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
         "",
         f"**{k}/{n} trials succeeded** ({100 * k / n:.1f} %; 95 % Wilson interval {100 * lo:.1f}–{100 * hi:.1f} %).",
         "",
-        "Success = after the gripper stopped on the bottle (GRASPED) the arm lifted 0.10 m along base z, the "
-        "bottle rose ≥ 80 % of that with the gripper and stayed 2 s without slipping > 1 cm in the TCP frame; "
-        "before the close the robot never touched the bottle with > 2 N and, once let go, it never tilted > 5°; "
-        "no joint above π rad/s or above its torque limit at any time (coupled_ds_ros/sim/mujoco/outcome.py).",
+        success_sentence(Criterion()),
         "",
         "## Failures by class",
         "",
