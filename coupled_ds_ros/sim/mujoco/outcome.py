@@ -54,6 +54,7 @@ Units: m, rad, N, s; frames: the base frame (= MuJoCo world); quaternions ``[w, 
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -181,6 +182,55 @@ def _in_tcp(p_tcp: np.ndarray, q_tcp: np.ndarray, p_b: np.ndarray, q_b: np.ndarr
     return quat.rotate(q_inv, p_b - p_tcp), quat.mul(q_inv, q_b)
 
 
+class _Reading:
+    """What the monitor reads of the world on one tick. The poses and the tilt (most of the monitor's cost)
+    are read only when a check or a log row asks for them, at most once a tick; the rest always."""
+
+    def __init__(self, world: OutcomeWorld) -> None:
+        self.world = world
+        self.t = float(world.time_s)
+        self.speed = float(np.max(np.abs(world.qdot_rad_s)))
+        self.ratios = np.abs(world.torque_demand_nm()) / world.effort_limit_nm
+        self.ratio = float(np.max(self.ratios))
+        self.contacts = world.contacts()
+        self.person_n = _person_n(world)
+        selfs = _self_contacts(world)
+        worst = max(selfs, key=lambda c: c[2]) if selfs else None
+        self.self_n = 0.0 if worst is None else float(worst[2])
+        #: the two geoms of the strongest self contact, when it presses (> 0 N)
+        self.geoms = None if worst is None or self.self_n <= 0.0 else (str(worst[0]), str(worst[1]))
+        self.hand_holding = bool(world.hand_holding)
+
+    @functools.cached_property
+    def tcp(self) -> tuple[np.ndarray, np.ndarray]:
+        p, q = self.world.tcp_pose()
+        return np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+
+    @functools.cached_property
+    def bottle(self) -> tuple[np.ndarray, np.ndarray]:
+        p, q = self.world.bottle_pose()
+        return np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+
+    @functools.cached_property
+    def tilt(self) -> float:
+        return float(self.world.bottle_tilt_rad())
+
+    def row(self, phase: OutcomePhase) -> dict[str, Any]:
+        """The trial-log row of this tick (plain values; see :func:`judge_log`)."""
+        (p_tcp, q_tcp), (p_b, q_b), c = self.tcp, self.bottle, self.contacts
+        return {
+            "t_s": self.t, "phase": phase.value,
+            "bottle_p_m": p_b.tolist(), "bottle_q_wxyz": q_b.tolist(),
+            "tcp_p_m": p_tcp.tolist(), "tcp_q_wxyz": q_tcp.tolist(),
+            "left_pad_n": float(c.left_pad_n), "right_pad_n": float(c.right_pad_n),
+            "other_robot_n": float(c.other_robot_n), "table_n": float(c.table_n),
+            "person_n": self.person_n, "self_contact_n": self.self_n,
+            "self_contact_geoms": None if self.geoms is None else list(self.geoms),
+            "hand_holding": self.hand_holding, "tilt_rad": self.tilt,
+            "joint_speed_rad_s": self.speed, "torque_ratio": self.ratio,
+        }
+
+
 @dataclass
 class OutcomeMonitor:
     """Fed once per control tick with the world and what the controller is doing; classifies at the end.
@@ -244,81 +294,54 @@ class OutcomeMonitor:
         if self.decided:
             return
         phase = OutcomePhase(phase)
-        t = world.time_s
-        speed = float(np.max(np.abs(world.qdot_rad_s)))
-        ratios = np.abs(world.torque_demand_nm()) / world.effort_limit_nm
-        contacts = world.contacts()
-        person_n = _person_n(world)
-        selfs = _self_contacts(world)
-        worst = max(selfs, key=lambda c: c[2]) if selfs else None
-        self_n = 0.0 if worst is None else float(worst[2])
-        geoms = None if worst is None or self_n <= 0.0 else (str(worst[0]), str(worst[1]))
-        p_tcp, q_tcp = (np.asarray(x, dtype=float) for x in world.tcp_pose())
-        p_b, q_b = (np.asarray(x, dtype=float) for x in world.bottle_pose())
-        tilt = float(world.bottle_tilt_rad())
-        holding_hand = bool(world.hand_holding)
-
-        self.max_joint_speed_rad_s = max(self.max_joint_speed_rad_s, speed)
-        self.max_torque_ratio = max(self.max_torque_ratio, float(np.max(ratios)))
-        self.max_person_contact_n = max(self.max_person_contact_n, person_n)
-        if self_n > self.max_self_contact_n:
-            self.max_self_contact_n, self.max_self_contact_geoms = self_n, geoms
-
+        r = _Reading(world)
+        self.max_joint_speed_rad_s = max(self.max_joint_speed_rad_s, r.speed)
+        self.max_torque_ratio = max(self.max_torque_ratio, r.ratio)
+        self.max_person_contact_n = max(self.max_person_contact_n, r.person_n)
+        if r.self_n > self.max_self_contact_n:
+            self.max_self_contact_n, self.max_self_contact_geoms = r.self_n, r.geoms
         event = phase is not self._last_phase
         self._last_phase = phase
-        event |= self._judge(t, phase, speed, ratios, contacts, person_n, self_n, geoms, p_tcp, q_tcp, p_b, q_b,
-                             tilt, holding_hand)
-        due = t >= self._next_log_s - _EPS_S
+        event |= self._judge(r, phase)
+        due = r.t >= self._next_log_s - _EPS_S
         if due:
             self._next_log_s += self.log_every_s
-            if self._next_log_s <= t:  # fed late (the first tick, or a gap): the next row a period from now
-                self._next_log_s = t + self.log_every_s
+            if self._next_log_s <= r.t:  # fed late (the first tick, or a gap): the next row a period from now
+                self._next_log_s = r.t + self.log_every_s
         if due or event or self.decided:
-            self.log.append({
-                "t_s": t, "phase": phase.value,
-                "bottle_p_m": p_b.tolist(), "bottle_q_wxyz": q_b.tolist(),
-                "tcp_p_m": p_tcp.tolist(), "tcp_q_wxyz": q_tcp.tolist(),
-                "left_pad_n": float(contacts.left_pad_n), "right_pad_n": float(contacts.right_pad_n),
-                "other_robot_n": float(contacts.other_robot_n), "table_n": float(contacts.table_n),
-                "person_n": person_n, "self_contact_n": self_n,
-                "self_contact_geoms": None if geoms is None else list(geoms),
-                "hand_holding": holding_hand, "tilt_rad": tilt,
-                "joint_speed_rad_s": speed, "torque_ratio": float(np.max(ratios)),
-            })
+            self.log.append(r.row(phase))
 
-    def _judge(self, t: float, phase: OutcomePhase, speed: float, ratios: np.ndarray, contacts: Contacts,
-               person_n: float, self_n: float, geoms: tuple[str, str] | None, p_tcp: np.ndarray,
-               q_tcp: np.ndarray, p_b: np.ndarray, q_b: np.ndarray, tilt: float, holding_hand: bool) -> bool:
+    def _judge(self, r: _Reading, phase: OutcomePhase) -> bool:
         """The checks of one tick, in the first-match order; True when the tick is an event for the log
         (the grasp, the hold start; a failure or the success show in :attr:`decided`)."""
-        c = self.criterion
-        if speed > c.speed_limit_rad_s * c.speed_tolerance:
+        c, t = self.criterion, r.t
+        if r.speed > c.speed_limit_rad_s * c.speed_tolerance:
             self.unsafe_joint_speed = True
-            self._fail(t, Failure.UNSAFE, f"joint speed {speed:.2f} rad/s > {c.speed_limit_rad_s:.2f}")
+            self._fail(t, Failure.UNSAFE, f"joint speed {r.speed:.2f} rad/s > {c.speed_limit_rad_s:.2f}")
             return False
-        ratio = float(np.max(ratios))
-        if ratio > 1.0:
-            self._fail(t, Failure.UNSAFE, f"joint {int(np.argmax(ratios)) + 1} torque demand {ratio:.2f} × its limit")
+        if r.ratio > 1.0:
+            self._fail(t, Failure.UNSAFE,
+                       f"joint {int(np.argmax(r.ratios)) + 1} torque demand {r.ratio:.2f} × its limit")
             return False
-        if self_n > c.max_self_contact_n:
-            a, b = geoms or ("?", "?")
-            self._fail(t, Failure.SELF_COLLISION, f"robot contact {a} – {b} with {self_n:.1f} N")
+        if r.self_n > c.max_self_contact_n:
+            a, b = r.geoms or ("?", "?")
+            self._fail(t, Failure.SELF_COLLISION, f"robot contact {a} – {b} with {r.self_n:.1f} N")
             return False
-        if person_n > c.max_person_contact_n:
-            self._fail(t, Failure.TOUCHED_PERSON, f"robot pressed on the person with {person_n:.1f} N")
+        if r.person_n > c.max_person_contact_n:
+            self._fail(t, Failure.TOUCHED_PERSON, f"robot pressed on the person with {r.person_n:.1f} N")
             return False
         if self._ref_p_in_tcp is None and phase not in _GRASP_PHASES:
-            return self._before_grasp(t, phase, contacts, tilt, holding_hand)
-        return self._in_hand(t, phase, p_tcp, q_tcp, p_b, q_b)
+            return self._before_grasp(r, phase)
+        return self._in_hand(r, phase)
 
-    def _before_grasp(self, t: float, phase: OutcomePhase, contacts: Contacts, tilt: float,
-                      holding_hand: bool) -> bool:
-        c = self.criterion
+    def _before_grasp(self, r: _Reading, phase: OutcomePhase) -> bool:
+        c, t = self.criterion, r.t
         approaching = phase is OutcomePhase.APPROACH
-        touch = contacts.robot_n if approaching else contacts.other_robot_n
+        touch = r.contacts.robot_n if approaching else r.contacts.other_robot_n
         what = "the robot" if approaching else "a robot part other than the pads"
         self.max_touch_before_close_n = max(self.max_touch_before_close_n, touch)
-        if not holding_hand:
+        if not r.hand_holding:
+            tilt = r.tilt
             self.max_tilt_before_close_rad = max(self.max_tilt_before_close_rad, tilt)
             if tilt > c.max_tilt_rad:
                 self._fail(t, Failure.KNOCKED_OVER, f"bottle tilted {math.degrees(tilt):.1f}° before the grasp "
@@ -337,9 +360,9 @@ class OutcomeMonitor:
             self._fail(t, Failure.CLOSED_ON_NOTHING, "the gripper closed without stopping on the bottle")
         return False
 
-    def _in_hand(self, t: float, phase: OutcomePhase, p_tcp: np.ndarray, q_tcp: np.ndarray, p_b: np.ndarray,
-                 q_b: np.ndarray) -> bool:
-        c = self.criterion
+    def _in_hand(self, r: _Reading, phase: OutcomePhase) -> bool:
+        c, t = self.criterion, r.t
+        (p_tcp, q_tcp), (p_b, q_b) = r.tcp, r.bottle
         p_in, q_in = _in_tcp(p_tcp, q_tcp, p_b, q_b)
         if self._ref_p_in_tcp is None:  # first tick after the fingers stopped on the bottle
             self.grasp_time_s = t
