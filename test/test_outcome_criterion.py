@@ -104,9 +104,9 @@ def clean_world_at(w: FakeWorld, t: float) -> None:
 
 
 def drive(disturb: Disturb | None = None, end_s: float = VERDICT_S + 1.0, criterion: Criterion | None = None,
-          finish: bool = True) -> OutcomeMonitor:
+          finish: bool = True, phases: Callable[[float], str] = phase_at) -> OutcomeMonitor:
     """Tick the fake trial (world, then ``disturb(world, t, phase)``, then the monitor) until decided or
-    ``end_s``; then ``finish`` as the runner does."""
+    ``end_s``; then ``finish`` as the runner does. ``phases``: what the runner reports at ``t``."""
     m = OutcomeMonitor(criterion or Criterion())
     w = FakeWorld()
     k = 0
@@ -115,7 +115,7 @@ def drive(disturb: Disturb | None = None, end_s: float = VERDICT_S + 1.0, criter
         t = k * DT_S
         if t > end_s + 1e-9:
             break
-        phase = phase_at(t)
+        phase = phases(t)
         clean_world_at(w, t)
         if disturb is not None:
             disturb(w, t, phase)
@@ -271,6 +271,42 @@ def test_a_6_degree_tilt_during_the_close_fails_knocked_over_unless_the_person_h
     assert m.failure is failure, m.summary()
     if failure is not None:
         assert APPROACH_END_S <= m.failure_time_s < CLOSE_END_S
+    assert_judge_agrees(m)
+
+
+def test_a_missed_close_retried_then_held_succeeds_and_counts_the_miss() -> None:
+    def phases(t: float) -> str:  # a first close on nothing at 0.2-0.3 s, opened and backed off until 0.4 s
+        if 0.2 <= t < 0.3:
+            return "closing"
+        return "retry" if 0.3 <= t < 0.4 else phase_at(t)
+    m = drive(phases=phases)
+    assert m.succeeded and m.missed_closes == 1, m.summary()
+    assert_judge_agrees(m)
+
+
+@pytest.mark.parametrize("last_phase, failure", [("missed", Failure.CLOSED_ON_NOTHING),
+                                                 ("closing", Failure.CLOSED_ON_NOTHING),
+                                                 ("approach", Failure.TIMED_OUT), ("fault", Failure.TIMED_OUT)])
+def test_a_trial_that_never_grasps_fails_closed_on_nothing_after_a_close_else_timed_out(last_phase, failure):
+    def phases(t: float) -> str:
+        return "closing" if last_phase in ("missed", "closing") and 0.5 <= t < 0.7 else (
+            last_phase if t >= 0.5 else "approach")
+    def no_pads_while_approaching(w: FakeWorld, t: float, phase: str) -> None:
+        if phase == "approach":
+            w.left_pad_n = w.right_pad_n = 0.0
+    m = drive(no_pads_while_approaching, phases=phases, end_s=3.0)
+    assert m.failure is failure, m.summary()
+    assert_judge_agrees(m)
+
+
+def test_a_6_degree_tilt_while_backing_off_from_a_missed_close_fails_knocked_over() -> None:
+    tipped = quat.exp(np.array([math.radians(6.0) / 2.0, 0.0, 0.0]))
+
+    def disturb(w: FakeWorld, t: float, phase: str) -> None:
+        if phase == "retry":
+            w.bottle_q = tipped
+    m = drive(disturb, phases=lambda t: "retry" if 0.3 <= t < 0.4 else phase_at(t))
+    assert m.failure is Failure.KNOCKED_OVER and "retry" in m.detail
     assert_judge_agrees(m)
 
 

@@ -240,8 +240,11 @@ class OutcomeMonitor:
     the hold clock runs, and keeps running through the watch: the runner goes on reporting ``holding``),
     ``retry`` (the fingers closed on nothing: opening and backing off before the next approach),
     ``missed`` (closed on nothing, given up), ``fault`` (the controller stopped for another reason: judged
-    at the end, as a time-out). Once the grasp happened, every later tick is judged as in the hand,
-    whatever the phase. An unknown phase raises ``ValueError``.
+    at the end, as a time-out). Before the grasp, ``approach`` ticks count every robot contact on the
+    bottle and ``closing``, ``retry``, ``fault`` and ``missed`` ticks the contact of the parts other than the
+    pads (the fingers are on or around the bottle); the tilt counts in all of them while the person does
+    not hold the bottle. Once the grasp happened, every later tick is judged as in the hand, whatever the
+    phase. An unknown phase raises ``ValueError``.
 
     ``log``: the trial log (see the module docstring and :func:`judge_log`), rows of plain values.
     """
