@@ -161,7 +161,7 @@
     # frame the TCP offset is expressed in
     ik.tip_frame: tool0
     # TCP position in the tip frame [m]
-    ik.tcp_offset_xyz: [0.0, 0.0, 0.15]
+    ik.tcp_offset_xyz: [0.0, 0.0, 0.1546]
     # TCP orientation in the tip frame, scalar-first
     ik.tcp_offset_quat_wxyz: [1.0, 0.0, 0.0, 0.0]
     # close when the TCP is this close to the grasp pose [m]

@@ -15,7 +15,7 @@
     # finger joint start position [rad]
     gripper_initial_position_rad: 0.0
     # TCP in tool0 for Cartesian pushes [m]
-    tcp_offset_xyz: [0.0, 0.0, 0.15]
+    tcp_offset_xyz: [0.0, 0.0, 0.1546]
     # URDF text; empty: the shipped UR5e
     robot_description: ''
     # the forward controller the controller manager runs

@@ -718,7 +718,7 @@ def scenarios() -> list[Scenario]:
         ),
         Scenario(
             "untrusted_second_ik_node",
-            "a second ik_node (TCP offset 0.25 m instead of 0.15 m) starts",
+            "a second ik_node (TCP offset 0.25 m instead of the shipped 0.1546 m) starts",
             _second_ik_node,
             wrong=_tool_back(0.10),
             reasons={

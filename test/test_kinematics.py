@@ -90,10 +90,10 @@ def test_tcp_offset_is_applied_in_tool0():
     assert quat.distance(r, quat.mul(r0, tilted)) < 1e-7
 
 
-def test_default_tcp_is_the_2f85_grasp_point_15cm_along_tool0_z():
+def test_default_tcp_is_the_2f85_closed_pad_centre_154p6_mm_along_tool0_z():
     p_tool0, r = ArmKinematics.from_default(tcp_offset_xyz_m=(0, 0, 0)).fk(Q0)
     p_tcp, _ = ArmKinematics.from_default().fk(Q0)
-    np.testing.assert_allclose(p_tcp - p_tool0, 0.15 * quat.to_matrix(r)[:, 2], atol=1e-12)
+    np.testing.assert_allclose(p_tcp - p_tool0, 0.1546 * quat.to_matrix(r)[:, 2], atol=1e-12)
 
 
 @pytest.mark.parametrize("base_frame", ["base_link", "base"])

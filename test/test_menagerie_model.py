@@ -271,9 +271,10 @@ def test_open_the_pads_are_the_85_mm_stroke_apart_8_mm_nearer_the_flange(model) 
     assert mg.pad_centre_in_tool0_m(model, data)[2] == pytest.approx(0.1416, abs=2e-4)
 
 
-def test_the_shipped_tcp_is_4p6_mm_short_of_the_closed_pad_centre() -> None:
-    difference = np.array(mg.PAD_CENTRE_IN_TOOL0_M) - np.array(ROBOTIQ_2F85_TCP_OFFSET_M)
-    assert np.allclose(difference, (0.0, 0.0, 0.0046), atol=1e-12)
+def test_the_shipped_tcp_is_the_closed_pad_centre(model) -> None:
+    assert np.allclose(ROBOTIQ_2F85_TCP_OFFSET_M, mg.PAD_CENTRE_IN_TOOL0_M, atol=1e-12)
+    data = _settle(model, UR5E_HOME_RAD, gripper_ctrl=255.0)
+    assert np.allclose(mg.pad_centre_in_tool0_m(model, data), ROBOTIQ_2F85_TCP_OFFSET_M, atol=2e-4)
 
 
 # ------------------------------------------------------------------------------------ collision

@@ -11,7 +11,8 @@ No ROS here. Conventions (docs/design.md §1):
   :data:`UR_JOINT_NAMES`.
 
 The TCP is the tip frame (``tool0``) composed with a fixed offset (the gripper). The default offset is
-the Robotiq 2F-85 grasp point, 0.15 m along tool0's z axis (its flange normal).
+the Robotiq 2F-85 pad centre, 0.1546 m along tool0's z axis (its flange normal): midway between the pads'
+contact faces with the fingers closed (docs/physics_models.md).
 
 Two backends evaluate the same model (:attr:`ArmKinematics.backend`): ``"analytic"``, one compiled call
 (:mod:`coupled_ds_ros.core.ur5e_fk_kernel`) for a serial chain of revolute joints such as the UR5e, and
@@ -49,8 +50,11 @@ UR5E_HOME_RAD: tuple[float, ...] = (-0.3397, -1.369, 1.3161, 1.6237, 1.5708, -3.
 #: (:attr:`DlsConfig.wrist_singularity_margin_rad`).
 WRIST_2_JOINT = "wrist_2_joint"
 
-#: Robotiq 2F-85 on a UR flange: grasp point between the finger pads, in tool0 (m).
-ROBOTIQ_2F85_TCP_OFFSET_M: tuple[float, float, float] = (0.0, 0.0, 0.15)
+#: Robotiq 2F-85 on a UR flange: the pad centre, midway between the pads' contact faces with the fingers closed,
+#: in tool0 (m), measured on MuJoCo Menagerie's 2F-85 (docs/physics_models.md). An object's axis there is held
+#: between the pads, not pulled into the palm: with the axis 4.6 mm nearer the flange the linkage wraps a Ø 50 mm
+#: bottle and presses it against the palm.
+ROBOTIQ_2F85_TCP_OFFSET_M: tuple[float, float, float] = (0.0, 0.0, 0.1546)
 IDENTITY_WXYZ: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
 
 _TCP_FRAME = "coupled_ds_tcp"

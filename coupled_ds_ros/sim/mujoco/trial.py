@@ -108,8 +108,9 @@ class TrialSpec:
 
     @property
     def duration_s(self) -> float:
-        """Upper bound of the trial length (s): release + budget + lift + hold."""
-        return self.carry.release_s + self.budget_after_release_s + self.lift_m / self.lift_speed_m_s + 4.0
+        """Upper bound of the trial length (s): release + budget + lift (+ 2 s to settle) + the hold and watch."""
+        lift_s = self.lift_m / self.lift_speed_m_s + 2.0
+        return self.carry.release_s + self.budget_after_release_s + lift_s + Criterion().hold_and_watch_s
 
     def describe(self) -> dict[str, Any]:
         """Plain values for reports."""
