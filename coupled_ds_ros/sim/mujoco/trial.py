@@ -1,10 +1,26 @@
 """Randomised grasp trials in physics and the lock-step runner (no DDS, simulated clock).
 
 A :class:`TrialSpec` is everything random about one trial, drawn from one seed by :func:`random_trial`:
-the carry path (start pose, waypoints, where and when the bottle is put down), the push (time, link,
-direction, magnitude, duration), the Vicon noise, dropouts and the origin error of the bottle's object
-model (a grasp-offset error of a few mm). :func:`run_trial` steps the physics and the package's control
-objects in lock-step on the simulated clock, wired as the composed ``grasp_controller`` wires them:
+the bottle (:func:`~coupled_ds_ros.sim.mujoco.objects.random_bottle`: size, mass, friction, centre of mass),
+the scenario and its carry path (start pose, waypoints, where and when the bottle is put down or held
+out), the push on the arm (time, link, direction, magnitude, duration), the person's bump of the standing
+bottle if any, the Vicon noise, dropouts and the origin error of the bottle's object model (a grasp-offset
+error of a few mm).
+
+Scenarios (:attr:`TrialSpec.scenario`), drawn per seed:
+
+- ``put_down`` (3/4 of the trials): the person carries the bottle, sets it down upright on the table and
+  lets go (:attr:`CarryPath.release_s`); the hand withdraws. In a third of them the person then **bumps the
+  standing bottle** (:attr:`TrialSpec.bump`, :func:`bottle_bump`) 0.2–0.8 s after letting go, before the
+  robot arrives: a mostly horizontal push low on its side that slides it by a few cm without tipping it.
+- ``handover`` (1/4): the person carries the bottle to a spot in the air in front of the robot and holds it
+  out there, upright, still or drifting at ≤ 5 mm/s, never putting it down; they let go
+  :attr:`TrialSpec.handover_reaction_s` (0.3–0.8 s, a reaction time) after the gripper first reports
+  ``object_detected``, then the hand withdraws as after a put-down.
+
+Every trial has one push on an arm link (20–100 N, 0.1–0.5 s) as well. :func:`run_trial` steps the physics
+and the package's control objects in lock-step on the simulated clock, wired as the composed
+``grasp_controller`` wires them:
 
     PhysicsWorld ──Vicon frame (100 Hz, frame ``map``)──> TargetMonitor ──grasp pose + twist──> DsController
     ──twist (500 Hz)──> IkSupervisor (DLS, grasp gate, gripper, missed-grasp retry, post-grasp lift)
@@ -46,6 +62,7 @@ from coupled_ds_ros.core.frames import RigidTransform
 from coupled_ds_ros.core.kinematics import UR5E_HOME_RAD, UR_JOINT_NAMES, ArmKinematics, DlsConfig
 from coupled_ds_ros.sim.fake_urcap import OBJ_AT_POSITION, OBJ_MOVING, OBJ_STOPPED_CLOSING, OBJ_STOPPED_OPENING
 from coupled_ds_ros.sim.mujoco.carry import CarryPath, random_carry
+from coupled_ds_ros.sim.mujoco.objects import BottleSpec, random_bottle
 from coupled_ds_ros.sim.mujoco.outcome import Criterion, OutcomeMonitor
 from coupled_ds_ros.sim.mujoco.robotiq_registers import Request
 from coupled_ds_ros.sim.mujoco.scene import SceneConfig
@@ -66,6 +83,13 @@ DEMONSTRATIONS = ("side", "default")
 #: ds_node parameters of the physics trials that differ from their defaults: none (the trials run what ships).
 #: Kept, empty, for what reads it (grasp_sim --physics passes it to ds_node).
 DS_OVERRIDES: dict[str, Any] = {}
+
+#: Scenario kinds (:attr:`TrialSpec.scenario`) and how often :func:`random_trial` draws them.
+SCENARIOS = ("put_down", "handover")
+HANDOVER_PROBABILITY = 0.25
+#: Of the put-down trials, the share in which the person bumps the standing bottle.
+BUMP_PROBABILITY = 1.0 / 3.0
+G_M_S2 = 9.81
 
 
 @functools.cache
@@ -90,11 +114,16 @@ def default_ds(demonstration: str = "side") -> CoupledDS:
 
 @dataclass(frozen=True)
 class TrialSpec:
-    """One trial (see the module docstring); ``push`` None = no push."""
+    """One trial (see the module docstring); ``push`` None = no push on the arm, ``bump`` None = no bump of
+    the standing bottle (a :class:`Push` on link ``"bottle"``); ``handover_reaction_s`` (s): for a hand-over,
+    how long after the gripper first reports an object the person lets go."""
 
     seed: int
     carry: CarryPath
     push: Push | None
+    bottle: BottleSpec = field(default_factory=BottleSpec)
+    bump: Push | None = None
+    handover_reaction_s: float = 0.5
     vicon_noise_m: float = 0.0005
     vicon_noise_rad: float = 0.003
     vicon_origin_error_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -107,30 +136,167 @@ class TrialSpec:
     q0_rad: tuple[float, ...] = Q0_RAD
 
     @property
+    def scenario(self) -> str:
+        """``"put_down"`` or ``"handover"`` (see the module docstring), from the carry."""
+        return self.carry.scenario
+
+    @property
+    def grasp_clock_start_s(self) -> float:
+        """From when :attr:`TrialResult.time_to_grasp_s` counts (s): the carry's last knot,
+        :attr:`CarryPath.arrive_s`. For a put-down that is the release; a hand-over's release is not known in
+        advance (it follows the grasp), so its time to grasp counts from when the hand reached its holding
+        spot."""
+        return self.carry.arrive_s
+
+    @property
     def duration_s(self) -> float:
-        """Upper bound of the trial length (s): release + budget + lift + hold."""
-        return self.carry.release_s + self.budget_after_release_s + self.lift_m / self.lift_speed_m_s + 4.0
+        """Upper bound of the trial length (s): arrival at the last knot (= the put-down's release) + budget
+        (+ the hand-over's reaction time: the person lets go after the close) + lift + the criterion's hold
+        + 2 s."""
+        reaction = self.handover_reaction_s if self.carry.hold_until_grasp else 0.0
+        return (self.carry.arrive_s + self.budget_after_release_s + reaction + self.lift_m / self.lift_speed_m_s
+                + Criterion().hold_s + 2.0)
 
     def describe(self) -> dict[str, Any]:
-        """Plain values for reports."""
-        d = {k: v for k, v in asdict(self).items() if k not in ("carry", "push")}
-        d["release_s"] = self.carry.release_s
+        """Plain values for reports (``release_s`` None: a hand-over, released at run time)."""
+        d = {k: v for k, v in asdict(self).items() if k not in ("carry", "push", "bump", "bottle")}
+        d["scenario"] = self.scenario
+        d["arrive_s"] = self.carry.arrive_s
+        d["release_s"] = None if self.carry.hold_until_grasp else self.carry.release_s
         d["put_down_m"] = [round(v, 4) for v in self.carry.put_down_m]
-        d["push"] = None if self.push is None else {
-            "t_s": self.push.t_s, "duration_s": self.push.duration_s, "link": self.push.link,
-            "force_n": [round(v, 2) for v in self.push.force_n], "magnitude_n": round(self.push.magnitude_n, 1)}
+        d["drift_m_s"] = [round(v, 5) for v in self.carry.drift_m_s]
+        d["bottle"] = self.bottle.describe()
+        d["push"] = _describe_push(self.push)
+        d["bump"] = _describe_push(self.bump)
+        d["bottle_bump"] = self.bump is not None
         return d
+
+
+def _describe_push(push: Push | None) -> dict[str, Any] | None:
+    if push is None:
+        return None
+    d: dict[str, Any] = {"t_s": push.t_s, "duration_s": push.duration_s, "link": push.link,
+                         "force_n": [round(v, 2) for v in push.force_n], "magnitude_n": round(push.magnitude_n, 1)}
+    d["point_offset_m"] = [round(v, 4) for v in push.point_offset_m]
+    return d
+
+
+def bump_tip_speed_m_s(bottle: BottleSpec, max_tilt_rad: float) -> float:
+    """The slide speed (m/s) above which a sliding bottle, stopped by friction, tips forward by more than
+    ``max_tilt_rad`` (rad); ``inf`` when friction cannot tip it (μ c ≤ r).
+
+    Stopping, the bottle decelerates at μ g; about its front bottom edge that is a tipping moment
+    m μ g c (c: the centre of mass's height above the bottom) against gravity's m g r. While it slides the
+    excess turns it at α = g (μ c − r) / ρ² (ρ²: its moment of inertia about the edge over m) for the
+    stopping time t = v / (μ g); then it swings on, against gravity's moment m g r, by ρ² ω² / (2 g r).
+    Small angles, a rigid cylinder, Coulomb friction.
+    """
+    r, h, mu = bottle.radius_m, bottle.height_m, bottle.friction
+    c = bottle.com_height_fraction * h
+    excess_m = mu * c - r
+    if excess_m <= 0.0:
+        return math.inf
+    rho2 = (3.0 * r * r + h * h) / 12.0 + c * c + r * r
+    alpha = G_M_S2 * excess_m / rho2  # per unit (μ g)² of t² below
+    decel2 = (mu * G_M_S2) ** 2
+    coeff = alpha / (2.0 * decel2) + rho2 * alpha * alpha / (2.0 * G_M_S2 * r * decel2)  # θ = coeff v²
+    return math.sqrt(max_tilt_rad / coeff)
+
+
+#: A bump's horizontal force over the sliding friction μ m g, and its duration (s).
+BUMP_FACTOR = (1.3, 2.5)
+BUMP_MIN_FACTOR = 1.1
+BUMP_DURATION_S = (0.1, 0.3)
+#: The slide a bump aims at (m, rigid-body estimate), the forward tilt its stop may cause (rad, rigid-body
+#: estimate: MuJoCo's cylinder on the table rocks about 2-4 x more, see :func:`bottle_bump`) and the fastest
+#: slide (m/s).
+BUMP_SLIDE_M = (0.01, 0.04)
+BUMP_MAX_TILT_RAD = math.radians(1.0)
+BUMP_MAX_SLIDE_SPEED_M_S = 0.25
+
+
+def bottle_bump(rng: np.random.Generator, bottle: BottleSpec, release_s: float) -> Push:
+    """A person bumps the standing ``bottle`` 0.2–0.8 s after letting go at ``release_s`` (s): a push on
+    link ``"bottle"``, mostly horizontal (from a random side, 0–3° downward), that slides it a few cm and
+    does not tip it.
+
+    **Why low.** A push at the centre of mass tips a bottle before it slides it: about the far bottom edge
+    it tips at F ≈ m g r / c (r: radius, c: the centre of mass's height above the bottom, h/2 when full),
+    less than the sliding force μ m g as soon as μ ≳ r / c (≈ 0.3 for the Ø 65 × 200 mm bottle). A person's
+    hand or sleeve sweeping the table hits the bottle low. But a push at the very bottom, well above μ m g,
+    shoots the bottom away and the top falls back toward the pusher. So the force acts on the side it comes
+    from (``point_offset_m``: from the centre of mass to the surface, r away horizontally) at the height
+    where its moment about the centre of mass cancels the sliding friction's: a = c − μ c (m g + F_down) /
+    F_h (+ r F_down / F_h for the downward part acting off axis), 23–60 % of c above the bottom for
+    F_h = 1.3–2.5 μ m g; the bottle then slides without turning while pushed.
+
+    **How hard.** F_h = k μ m g for T s. T (0.1–0.3 s) and a slide d (1–4 cm) are drawn and k follows from
+    the rigid estimate d = k (k − 1) μ g T² / 2, kept in 1.3–2.5 (T re-fitted to d when k would leave it,
+    within 0.1–0.3 s). Stopping, friction tips a bottle with μ c > r
+    forward (:func:`bump_tip_speed_m_s`); its slide speed (k − 1) μ g T is kept below the one that would
+    tilt it by 1° and below 0.25 m/s: the push is then shortened (to no less than 0.1 s) and, for a slender
+    bottle on a grippy table, k lowered to as little as 1.1 (it still slides: 1.1 μ m g exceeds the friction
+    μ (m g + F_down) at ≤ 3°). Checked in MuJoCo on the pre-Menagerie scene with 47 random bottles (the push
+    applied by hand as force and offset × force): slides of 0.6–2.9 cm (median 1.2), peak tilts 0.1–2.8°
+    (median 1.0°; the cylinder rocks on its rim more than the rigid estimate says), k 1.12–1.66 (the slide
+    bound, not 2.5, caps it); test/test_trial_scenarios.py checks a few on the scene the trials run in.
+
+    Units: s, N, m; the force and offset in the base frame (the bottle stands upright: z_O = z).
+    """
+    t_s = release_s + float(rng.uniform(0.2, 0.8))
+    duration = float(rng.uniform(*BUMP_DURATION_S))
+    slide = float(rng.uniform(*BUMP_SLIDE_M))
+    azimuth = float(rng.uniform(-math.pi, math.pi))
+    down = math.tan(math.radians(float(rng.uniform(0.0, 3.0))))  # F_down / F_h
+    mu, m = bottle.friction, bottle.mass_kg
+    a_mu = mu * G_M_S2
+
+    def factor(T: float) -> float:  # k of a rigid slide of `slide` m in a push of T s
+        return 0.5 + math.sqrt(0.25 + 2.0 * slide / (a_mu * T * T))
+
+    def length(k: float) -> float:  # T of a rigid slide of `slide` m at k
+        return math.sqrt(2.0 * slide / (k * (k - 1.0) * a_mu))
+
+    k = factor(duration)
+    if k < BUMP_FACTOR[0]:
+        k, duration = BUMP_FACTOR[0], max(BUMP_DURATION_S[0], length(BUMP_FACTOR[0]))
+    elif k > BUMP_FACTOR[1]:
+        k, duration = BUMP_FACTOR[1], min(BUMP_DURATION_S[1], length(BUMP_FACTOR[1]))
+    v_tip = min(bump_tip_speed_m_s(bottle, BUMP_MAX_TILT_RAD), BUMP_MAX_SLIDE_SPEED_M_S)
+    if (k - 1.0) * a_mu * duration > v_tip:
+        duration = max(BUMP_DURATION_S[0], v_tip / ((k - 1.0) * a_mu))
+        k = max(BUMP_MIN_FACTOR, min(k, 1.0 + v_tip / (a_mu * duration)))
+    f_h = k * mu * m * G_M_S2
+    f_down = down * f_h
+    u = np.array([math.cos(azimuth), math.sin(azimuth), 0.0])  # the direction of the push
+    force = f_h * u - np.array([0.0, 0.0, f_down])
+    r = bottle.radius_m
+    c = bottle.com_height_fraction * bottle.height_m
+    a = c - (c * mu * (m * G_M_S2 + f_down) - r * f_down) / f_h
+    a = min(max(a, 0.01), c)
+    offset = -r * u + np.array([0.0, 0.0, a - c])
+    return Push(t_s=t_s, duration_s=duration, link="bottle", force_n=tuple(float(v) for v in force),
+                point_offset_m=tuple(float(v) for v in offset))
 
 
 def random_trial(
     seed: int,
     push_magnitude_n: tuple[float, float] = (20.0, 100.0),
     push_probability: float = 1.0,
-    rest_z_m: float = 0.1,
+    handover_probability: float = HANDOVER_PROBABILITY,
+    bump_probability: float = BUMP_PROBABILITY,
 ) -> TrialSpec:
-    """The randomised trial of ``seed`` (same seed, same trial)."""
+    """The randomised trial of ``seed`` (same seed, same trial; see the module docstring): the bottle, the
+    scenario (a hand-over with ``handover_probability``), the carry (put down at the bottle's rest height),
+    the push on an arm link, a bump of the put-down bottle (with ``bump_probability``), the Vicon."""
     rng = np.random.default_rng([seed, 12])
-    carry = random_carry(rng, rest_z_m)
+    bottle = random_bottle(rng)
+    handover = bool(rng.uniform() < handover_probability)
+    carry = random_carry(rng, bottle.rest_z_m, handover=handover)
+    reaction_s = float(rng.uniform(0.3, 0.8))
+    bump = None
+    if not handover and rng.uniform() < bump_probability:
+        bump = bottle_bump(rng, bottle, carry.release_s)
     push = None
     if rng.uniform() < push_probability:
         direction = rng.standard_normal(3)
@@ -138,19 +304,22 @@ def random_trial(
         direction /= np.linalg.norm(direction)
         magnitude = rng.uniform(*push_magnitude_n)
         push = Push(
-            t_s=float(rng.uniform(1.0, carry.release_s + 1.0)),
+            t_s=float(rng.uniform(1.0, carry.arrive_s + 1.0)),
             duration_s=float(rng.uniform(0.1, 0.5)),
             link=str(rng.choice(PUSH_LINKS)),
             force_n=tuple(float(v) for v in magnitude * direction),
         )
     dropouts = []
     for _ in range(int(rng.integers(0, 4))):
-        t0 = float(rng.uniform(0.5, carry.release_s + 3.0))
+        t0 = float(rng.uniform(0.5, carry.arrive_s + 3.0))
         dropouts.append((t0, t0 + float(rng.uniform(0.02, 0.3))))
     return TrialSpec(
         seed=seed,
         carry=carry,
         push=push,
+        bottle=bottle,
+        bump=bump,
+        handover_reaction_s=reaction_s,
         vicon_noise_m=float(rng.uniform(0.0002, 0.001)),
         vicon_noise_rad=float(rng.uniform(0.001, 0.005)),
         vicon_origin_error_m=tuple(float(v) for v in rng.uniform(-0.003, 0.003, 3)),
@@ -318,6 +487,10 @@ class TrialResult:
     final_state: str = ""
     final_reason: str = ""
     trace: list[dict[str, Any]] = field(default_factory=list)
+    #: when the person let go (s from the start; None: never, a hand-over not taken), and when the gripper
+    #: first reported an object while the person still held the bottle (a hand-over's cue; None: never)
+    release_s: float | None = None
+    object_detected_s: float | None = None
 
     @property
     def success(self) -> bool:
@@ -339,6 +512,39 @@ def true_grasp_pose(world: PhysicsWorld) -> tuple[np.ndarray, np.ndarray]:
 _BOTTLE_AXIS = symmetry_axis(TrackerConfig().symmetry_axis_obj)  # target_node's default, the bottle's z
 
 
+class PersonHand:
+    """The person's hand in a trial: moves along ``carry`` and lets go of the bottle.
+
+    A put-down lets go at :attr:`CarryPath.release_s`. A hand-over's person holds on until the gripper
+    reports ``object_detected`` (the fingers stopped on the bottle) while they still hold it, and lets go
+    ``reaction_s`` (s) after the first tick that reports it; the hand then withdraws from where it was.
+    After the withdrawal the hand is left where it is.
+    """
+
+    def __init__(self, carry: CarryPath, reaction_s: float) -> None:
+        self.carry = carry
+        self.reaction_s = reaction_s
+        #: when the person lets go (s): the put-down's, or a hand-over's once the gripper reported an object
+        #: (``inf`` until then)
+        self.release_s: float = carry.release_s
+        #: when the world was told to release (s), and when the gripper first reported an object (s)
+        self.released_at_s: float | None = None
+        self.object_detected_s: float | None = None
+
+    def update(self, world: PhysicsWorld) -> None:
+        """One tick at ``world.time_s``: watch the gripper (hand-over), move the hand, let go when due."""
+        t, carry = world.time_s, self.carry
+        if (carry.hold_until_grasp and self.object_detected_s is None and world.hand_holding
+                and world.gripper_status().object_detected):
+            self.object_detected_s = t
+            self.release_s = t + self.reaction_s
+        if t < self.release_s + carry.withdraw_s + 0.01:
+            world.set_hand_pose(*carry.hand_pose(t, self.release_s))
+            if world.hand_holding and t >= self.release_s:
+                world.release_bottle()
+                self.released_at_s = t
+
+
 class LockstepRun:
     """One trial in lock-step (see the module docstring); :meth:`run` until decided or out of time.
 
@@ -357,9 +563,11 @@ class LockstepRun:
         cfg = configs or node_configs(spec.lift_m, spec.lift_speed_m_s)
         self.configs = cfg
         p0, q0 = spec.carry.hand_pose(0.0)
-        self.world = PhysicsWorld(scene, np.array(spec.q0_rad), (p0, q0), hand_holding=spec.carry.release_s > 0.0)
-        if spec.push is not None:
-            self.world.push(spec.push)
+        self.world = PhysicsWorld(scene or SceneConfig(bottle=spec.bottle), np.array(spec.q0_rad), (p0, q0),
+                                  hand_holding=spec.carry.release_s > 0.0)
+        for push in (spec.push, spec.bump):
+            if push is not None:
+                self.world.push(push)
         self.vicon = ViconModel(noise_m=spec.vicon_noise_m, noise_rad=spec.vicon_noise_rad,
                                 origin_error_m=spec.vicon_origin_error_m, dropouts_s=spec.vicon_dropouts_s,
                                 seed=spec.seed)
@@ -376,17 +584,16 @@ class LockstepRun:
         self._next_vicon_s = 0.0
         self._next_trace_s = 0.0
         self._ds_state = State.WAITING_FOR_TARGET
+        self.hand = PersonHand(spec.carry, spec.handover_reaction_s)
 
     # ------------------------------------------------------------------ the world side
 
     def _inputs(self) -> None:
-        """The person's hand, the release, and the Vicon frame due now (delivered like the callback)."""
-        w, carry = self.world, self.spec.carry
+        """The person's hand and the release (:class:`PersonHand`), and the Vicon frame due now (delivered
+        like the callback)."""
+        w = self.world
         t = w.time_s
-        if t < carry.release_s + carry.withdraw_s + 0.01:
-            w.set_hand_pose(*carry.hand_pose(t))
-            if w.hand_holding and t >= carry.release_s:
-                w.release_bottle()
+        self.hand.update(w)
         if t < self._next_vicon_s - 1e-9:
             return
         now = t + CLOCK_OFFSET_S
@@ -451,7 +658,7 @@ class LockstepRun:
         return TrialResult(
             seed=spec.seed,
             outcome=self.monitor.summary(),
-            time_to_grasp_s=None if t_close is None else t_close - spec.carry.release_s,
+            time_to_grasp_s=None if t_close is None else t_close - spec.grasp_clock_start_s,
             close_error_m=None if err is None else err[0],
             close_error_rad=None if err is None else err[1],
             sim_time_s=w.time_s,
@@ -463,6 +670,8 @@ class LockstepRun:
             final_state=self.ik.state.value,
             final_reason=self.ik.reason,
             trace=self.trace,
+            release_s=self.hand.released_at_s,
+            object_detected_s=self.hand.object_detected_s,
         )
 
 
