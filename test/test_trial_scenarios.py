@@ -128,7 +128,8 @@ BUMP_BOTTLES = (
 
 @pytest.mark.parametrize("bottle", BUMP_BOTTLES, ids=["default", "slender_grippy", "half_full", "squat_slippery"])
 def test_a_bump_slides_a_standing_bottle_a_few_cm_without_tipping_it(bottle: BottleSpec) -> None:
-    """The bump alone, in the world the trials run in: the arm at home, far away."""
+    """The bump alone, in the world the trials run in: the arm at home, far away (needs the Menagerie world:
+    ``SceneConfig.bottle``, pushes on the bottle at ``Push.point_offset_m``)."""
     from coupled_ds_ros.sim.mujoco.scene import SceneConfig
     from coupled_ds_ros.sim.mujoco.trial import Q0_RAD
     from coupled_ds_ros.sim.mujoco.world import PhysicsWorld

@@ -208,7 +208,7 @@ BUMP_FACTOR = (1.3, 2.5)
 BUMP_MIN_FACTOR = 1.1
 BUMP_DURATION_S = (0.1, 0.3)
 #: The slide a bump aims at (m, rigid-body estimate), the forward tilt its stop may cause (rad, rigid-body
-#: estimate: MuJoCo's cylinder on the table rocks about 2-4 x more, see :func:`bottle_bump`) and the fastest
+#: estimate: MuJoCo's cylinder on the table rocks up to ~3.5 x more, see :func:`bottle_bump`) and the fastest
 #: slide (m/s).
 BUMP_SLIDE_M = (0.01, 0.04)
 BUMP_MAX_TILT_RAD = math.radians(1.0)
@@ -236,10 +236,10 @@ def bottle_bump(rng: np.random.Generator, bottle: BottleSpec, release_s: float) 
     forward (:func:`bump_tip_speed_m_s`); its slide speed (k − 1) μ g T is kept below the one that would
     tilt it by 1° and below 0.25 m/s: the push is then shortened (to no less than 0.1 s) and, for a slender
     bottle on a grippy table, k lowered to as little as 1.1 (it still slides: 1.1 μ m g exceeds the friction
-    μ (m g + F_down) at ≤ 3°). Checked in MuJoCo on the pre-Menagerie scene with 47 random bottles (the push
-    applied by hand as force and offset × force): slides of 0.6–2.9 cm (median 1.2), peak tilts 0.1–2.8°
-    (median 1.0°; the cylinder rocks on its rim more than the rigid estimate says), k 1.12–1.66 (the slide
-    bound, not 2.5, caps it); test/test_trial_scenarios.py checks a few on the scene the trials run in.
+    μ (m g + F_down) at ≤ 3°). Checked in the trials' scene (Menagerie arm at home) with 47 random bottles,
+    each bumped alone: slides of 0.5–2.8 cm (median 1.1), peak tilts 0.1–3.5° (median 1.5°; the cylinder
+    rocks on its rim more than the rigid estimate says), k 1.14–1.66 (the slide and speed bounds, not 2.5,
+    cap it); test/test_trial_scenarios.py checks four bottles.
 
     Units: s, N, m; the force and offset in the base frame (the bottle stands upright: z_O = z).
     """
