@@ -12,11 +12,12 @@ Publishes
     identity rotation when the segment is not tracked (markers hidden by the arm, the fingers or the hand,
     or a scripted dropout) — see :mod:`coupled_ds_ros.sim.mujoco.vicon`.
 
-The bottle, the person's hand, the push and the Vicon noise are those of
-:func:`coupled_ds_ros.sim.mujoco.trial.random_trial` (``seed``), or a bottle standing at the trial's
-put-down spot (``scenario: static``). Each timer tick advances the physics by the wall time since the
-last one (bounded), so it runs in real time; :meth:`Ur5eMujoco.step` advances by a given ``dt`` for
-in-process runners. :attr:`Ur5eMujoco.monitor` classifies the outcome
+The bottle, the person's hand (a put-down, or a hand-over let go a reaction time after the gripper reports
+the object: :class:`~coupled_ds_ros.sim.mujoco.trial.PersonHand`), the push, the bump of the standing bottle
+and the Vicon noise are those of :func:`coupled_ds_ros.sim.mujoco.trial.random_trial` (``seed``), or the
+trial's bottle standing below the trial's last carry knot (``scenario: static``). Each timer tick advances
+the physics by the wall time since the last one (bounded), so it runs in real time; :meth:`Ur5eMujoco.step`
+advances by a given ``dt`` for in-process runners. :attr:`Ur5eMujoco.monitor` classifies the outcome
 (:mod:`coupled_ds_ros.sim.mujoco.outcome`) with the phases it can see from here: before the close
 command, closing, fingers stopped on the bottle (then lifting/holding are judged by the bottle's rise).
 """
@@ -42,8 +43,8 @@ from coupled_ds_ros.ros.params import DeclaredParams, ParamSpec
 from coupled_ds_ros.ros.runtime import control_timer, spin_until_shutdown
 from coupled_ds_ros.sim.mujoco.carry import static_carry
 from coupled_ds_ros.sim.mujoco.outcome import Criterion, OutcomeMonitor, OutcomePhase
-from coupled_ds_ros.sim.mujoco.scene import STROKE_M
-from coupled_ds_ros.sim.mujoco.trial import TrialSpec, random_trial
+from coupled_ds_ros.sim.mujoco.scene import STROKE_M, SceneConfig
+from coupled_ds_ros.sim.mujoco.trial import PersonHand, TrialSpec, random_trial
 from coupled_ds_ros.sim.mujoco.vicon import VICON_FRAME_ID, ViconModel
 from coupled_ds_ros.sim.mujoco.world import PhysicsWorld
 
@@ -68,8 +69,10 @@ del P
 def spec_for(seed: int, scenario: str) -> TrialSpec:
     """The trial the node simulates (see the module docstring)."""
     spec = random_trial(seed)
-    if scenario == "static":
-        return TrialSpec(seed=seed, carry=static_carry(spec.carry.put_down_m), push=None,
+    if scenario == "static":  # standing on the table (a hand-over's last knot is in the air)
+        p = spec.carry.put_down_m
+        p[2] = spec.bottle.rest_z_m + 0.001
+        return TrialSpec(seed=seed, carry=static_carry(p), push=None, bottle=spec.bottle,
                          vicon_noise_m=spec.vicon_noise_m, vicon_noise_rad=spec.vicon_noise_rad)
     return spec
 
@@ -83,10 +86,12 @@ class Ur5eMujoco(Node):
         p = self.params.values
         self.spec = spec_for(p["seed"], p["scenario"])
         p0, q0 = self.spec.carry.hand_pose(0.0)
-        self.world = PhysicsWorld(q0_rad=np.array(self.spec.q0_rad), bottle_pose=(p0, q0),
-                                  hand_holding=self.spec.carry.release_s > 0.0)
-        if self.spec.push is not None:
-            self.world.push(self.spec.push)
+        self.world = PhysicsWorld(SceneConfig(bottle=self.spec.bottle), q0_rad=np.array(self.spec.q0_rad),
+                                  bottle_pose=(p0, q0), hand_holding=self.spec.carry.release_s > 0.0)
+        for push in (self.spec.push, self.spec.bump):
+            if push is not None:
+                self.world.push(push)
+        self.hand = PersonHand(self.spec.carry, self.spec.handover_reaction_s)
         self.vicon = ViconModel(rate_hz=p["vicon_rate_hz"], noise_m=self.spec.vicon_noise_m,
                                 noise_rad=self.spec.vicon_noise_rad, origin_error_m=self.spec.vicon_origin_error_m,
                                 dropouts_s=self.spec.vicon_dropouts_s, seed=self.spec.seed)
@@ -109,8 +114,9 @@ class Ur5eMujoco(Node):
         self._last_wall_s: float | None = None
         self._timer = control_timer(self, self._period_s, self._on_timer)
         self.get_logger().info(
-            f"MuJoCo UR5e + 2F-85, scenario '{p['scenario']}' seed {p['seed']}: bottle put down at "
-            f"{np.round(self.spec.carry.put_down_m, 3).tolist()} m after {self.spec.carry.release_s:.1f} s")
+            f"MuJoCo UR5e + 2F-85, scenario '{p['scenario']}' seed {p['seed']} ({self.spec.scenario}): bottle "
+            f"{'held out' if self.spec.carry.hold_until_grasp else 'put down'} at "
+            f"{np.round(self.spec.carry.put_down_m, 3).tolist()} m after {self.spec.carry.arrive_s:.1f} s")
 
     # ------------------------------------------------------------------ inputs
 
@@ -153,12 +159,7 @@ class Ur5eMujoco(Node):
     def step(self, dt_s: float) -> None:
         """Advance by ``dt_s`` (s): hand, release, physics, outcome, Vicon frames due, /joint_states."""
         w = self.world
-        t = w.time_s
-        carry = self.spec.carry
-        if t < carry.release_s + carry.withdraw_s + 0.01:
-            w.set_hand_pose(*carry.hand_pose(t))
-            if w.hand_holding and t >= carry.release_s:
-                w.release_bottle()
+        self.hand.update(w)
         w.step(dt_s)
         self._update_phase()
         self.monitor.update(w, self.phase)
