@@ -66,7 +66,8 @@ bench-loop: $(STAMP)
 faults: $(STAMP)
 	$(PY) faults/run.py $(FAULT_ARGS)
 
-# Grasp success in contact physics (MuJoCo), 100 randomised trials in lock-step; writes docs/grasping.md.
+# Grasp success in contact physics (MuJoCo), 300 randomised trials (seeds 0..299: put-downs, bumps of the standing
+# bottle, hand-overs) in lock-step over two processes (both cores); writes docs/grasping.md.
 grasp-bench: $(STAMP)
 	$(PY) benchmarks/grasp_bench.py $(GRASP_BENCH_ARGS)
 

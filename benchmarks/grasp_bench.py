@@ -1,14 +1,17 @@
 """Grasp success in contact physics over randomised trials; writes docs/grasping.md.
 
-    python benchmarks/grasp_bench.py                    # 100 trials, seeds 0..99 (``make grasp-bench``)
-    python benchmarks/grasp_bench.py --trials 20 --first-seed 100 --output /tmp/g.md
+    python benchmarks/grasp_bench.py                    # 300 trials, seeds 0..299, 2 processes (``make grasp-bench``)
+    python benchmarks/grasp_bench.py --trials 20 --first-seed 100 --jobs 1 --output /tmp/g.md
     python benchmarks/grasp_bench.py --seed 17 -v        # replay one trial, print its trace
+    python benchmarks/grasp_bench.py --seeds 301,302,417 # replay a list, one line each (no document)
 
-Each trial (coupled_ds_ros.sim.mujoco.trial.random_trial(seed)) draws the carry path (start pose,
-waypoints, where and when the bottle is put down), one push (time, link, direction, 20–100 N, 0.1–0.5 s),
-the Vicon noise, 0–3 dropouts and a grasp-offset error of up to ±3 mm per axis; the lock-step runner
-steps MuJoCo and the control objects on the simulated clock. The document states only what this run
-measured, with the command that reproduces it.
+Each trial (coupled_ds_ros.sim.mujoco.trial.random_trial(seed)) draws the bottle (size, mass, friction,
+centre of mass), the scenario (a put-down, a third of them followed by a bump of the standing bottle, or a
+hand-over held out in the air), the carry path (start pose, waypoints, where and when the bottle is put
+down or held out), one push on the arm (time, link, direction, 20–100 N, 0.1–0.5 s), the Vicon noise, 0–3
+dropouts and a grasp-offset error of up to ±3 mm per axis; the lock-step runner steps MuJoCo and the
+control objects on the simulated clock. The document states only what this run measured, with the
+command that reproduces it.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from coupled_ds_ros.sim.mujoco import objects  # noqa: E402
 from coupled_ds_ros.sim.mujoco.outcome import Failure  # noqa: E402
 from coupled_ds_ros.sim.mujoco.trial import (  # noqa: E402
     DEMONSTRATIONS,
@@ -38,6 +42,11 @@ from coupled_ds_ros.sim.mujoco.trial import (  # noqa: E402
     random_trial,
     run_trial,
 )
+
+#: ``make grasp-bench``: seeds 0..299 over both cores.
+DEFAULT_TRIALS = 300
+DEFAULT_JOBS = 2
+DEFAULT_OUTPUT = ROOT / "docs" / "grasping.md"
 
 FIXES = {
     Failure.PUSHED_AWAY: (
@@ -74,17 +83,74 @@ def wilson(k: int, n: int, z: float = 1.959964) -> tuple[float, float]:
 
 
 def trigger(r: TrialResult) -> str:
-    """What was going on just before a failure: ``push`` (during a push or ≤ 0.5 s after it), ``dropout``
-    (during a Vicon dropout or ≤ 0.3 s after it), else ``neither``."""
+    """What was going on just before a failure: ``push`` (during the push on the arm or ≤ 0.5 s after it),
+    ``bump`` (during the person's bump of the bottle or ≤ 0.5 s after it), ``dropout`` (during a Vicon dropout
+    or ≤ 0.3 s after it), else ``neither``."""
     t = r.outcome["failure_time_s"]
-    p = r.spec["push"]
     if t is None:
         return "neither"
-    if p and p["t_s"] <= t <= p["t_s"] + p["duration_s"] + 0.5:
-        return "push"
+    for kind in ("push", "bump"):
+        p = r.spec.get(kind)
+        if p and p["t_s"] <= t <= p["t_s"] + p["duration_s"] + 0.5:
+            return kind
     if any(a <= t <= b + 0.3 for a, b in r.spec["vicon_dropouts_s"]):
         return "dropout"
     return "neither"
+
+
+def kind(r: TrialResult) -> str:
+    """The trial's scenario row: ``put_down``, ``put_down + bottle bump`` or ``handover``."""
+    if r.spec["scenario"] == "handover":
+        return "handover"
+    return "put_down + bottle bump" if r.spec["bump"] else "put_down"
+
+
+KINDS = ("put_down", "put_down + bottle bump", "handover")
+
+
+def released_s(r: TrialResult) -> float:
+    """When the person let go (s from the start; ``inf``: never, a hand-over not taken)."""
+    return math.inf if r.release_s is None else r.release_s
+
+
+#: Per-scenario medians of the outcome summary: (column, key, scale). A column whose key the outcome
+#: summary (coupled_ds_ros/sim/mujoco/outcome.py) does not have is left out, not filled in.
+SCENARIO_MEDIANS = (
+    ("median max slip, mm", "max_slip_m", 1000.0),
+    ("median peak pad force, N", "max_pad_force_n", 1.0),
+)
+
+
+def _range(values: list[float], fmt: str) -> str:
+    return f"{min(values):{fmt}}–{max(values):{fmt}}" if values else "–"
+
+
+def scenario_table(results: list[TrialResult]) -> list[str]:
+    """The per-scenario table (markdown lines): k/n, Wilson 95 %, median time to grasp, the outcome medians
+    :data:`SCENARIO_MEDIANS` the summary has, and the ranges of the bottles drawn."""
+    medians = [(col, key, scale) for col, key, scale in SCENARIO_MEDIANS
+               if results and all(key in r.outcome for r in results)]
+    head = ["scenario", "succeeded", "95 % Wilson", "median time to grasp, s", *(c for c, _, _ in medians),
+            "bottles: Ø mm", "height mm", "mass kg", "friction", "half full"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name in KINDS:
+        rows = [r for r in results if kind(r) == name]
+        if not rows:
+            lines.append(f"| {name} | 0/0 |" + " – |" * (len(head) - 2))
+            continue
+        k = sum(r.success for r in rows)
+        lo, hi = wilson(k, len(rows))
+        ok = [r for r in rows if r.success]
+        ttg = [r.time_to_grasp_s for r in ok if r.time_to_grasp_s is not None]
+        b = [r.spec["bottle"] for r in rows]
+        cells = [name, f"{k}/{len(rows)}", f"{100 * lo:.1f}–{100 * hi:.1f} %", f"{_pct(ttg, 50):.2f}"]
+        for _, key, scale in medians:
+            cells.append(f"{_pct([r.outcome[key] * scale for r in ok if r.outcome[key] is not None], 50):.1f}")
+        cells += [_range([x["diameter_m"] * 1000 for x in b], ".0f"), _range([x["height_m"] * 1000 for x in b], ".0f"),
+                  _range([x["mass_kg"] for x in b], ".2f"), _range([x["friction"] for x in b], ".2f"),
+                  str(sum(x["com_height_fraction"] < 0.5 for x in b))]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -104,6 +170,29 @@ def ik_default(name: str) -> float:
     from coupled_ds_ros.ros import ik_params
 
     return float(next(s.default for s in ik_params.PARAM_SPECS if s.name == name))
+
+
+def scenario_section(results: list[TrialResult]) -> list[str]:
+    """The report's "By scenario" section (markdown lines): what the scenarios are, then :func:`scenario_table`."""
+    return [
+        "## By scenario",
+        "",
+        "put_down: the person sets the bottle down upright and lets go; + bottle bump: 0.2–0.8 s later they bump "
+        "it low on its side (slides it ~0.5–3 cm, does not tip it; trial.bottle_bump); handover: they hold it out "
+        "in the air (O at 0.15–0.30 m, still or drifting ≤ 5 mm/s) and let go 0.3–0.8 s after the gripper reports "
+        "the object. Time to grasp: from the release to the close for a put-down, from the hand reaching its "
+        "holding spot to the close for a hand-over (its release follows the grasp). Medians over the successful "
+        "trials. Bottles drawn from Ø "
+        f"{objects.DIAMETER_RANGE_M[0] * 1000:g}–{objects.DIAMETER_RANGE_M[1] * 1000:g} mm, "
+        f"{objects.HEIGHT_RANGE_M[0] * 1000:g}–{objects.HEIGHT_RANGE_M[1] * 1000:g} mm tall, "
+        f"{objects.MASS_RANGE_KG[0]:g}–{objects.MASS_RANGE_KG[1]:g} kg, friction "
+        f"{objects.FRICTION_RANGE[0]:g}–{objects.FRICTION_RANGE[1]:g}, "
+        f"{objects.HALF_FULL_PROBABILITY * 100:g} % half full (coupled_ds_ros/sim/mujoco/objects.py); the table "
+        "gives the ranges drawn and how many were half full.",
+        "",
+        *scenario_table(results),
+        "",
+    ]
 
 
 def write_report(results: list[TrialResult], path: Path, command: str, wall_s: float, demonstration: str,
@@ -143,7 +232,9 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
         "",
         "## Result",
         "",
-        f"**{k}/{n} trials succeeded** ({100 * k / n:.1f} %; 95 % Wilson interval {100 * lo:.1f}–{100 * hi:.1f} %).",
+        f"**{k}/{n} trials succeeded** ({100 * k / n:.1f} %; 95 % Wilson interval {100 * lo:.1f}–{100 * hi:.1f} %: "
+        f"with 95 % confidence the success rate is at least {100 * lo:.1f} %), in {wall_s:.0f} s wall"
+        + (f" over {jobs} processes" if jobs > 1 else "") + ".",
         "",
         "Success = after the gripper stopped on the bottle (GRASPED) the arm lifted 0.10 m along base z, the "
         "bottle rose ≥ 80 % of that with the gripper and stayed 2 s without slipping > 1 cm in the TCP frame; "
@@ -165,26 +256,30 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
     for cls in Failure:
         if failures.get(cls.value):
             during_carry = sum(1 for r in results if r.failure == cls.value and r.outcome["failure_time_s"] is not None
-                               and r.outcome["failure_time_s"] < r.spec["release_s"])
+                               and r.outcome["failure_time_s"] < released_s(r))
             trig = Counter(trigger(r) for r in results if r.failure == cls.value)
-            lines.append(f"- **{cls.value}** ({failures[cls.value]}; {during_carry} while the person still carried "
-                         f"the bottle; during or just after a push: {trig['push']}, a Vicon dropout: "
+            kinds = Counter(kind(r) for r in results if r.failure == cls.value)
+            lines.append(f"- **{cls.value}** ({failures[cls.value]}; "
+                         + ", ".join(f"{name}: {kinds[name]}" for name in KINDS if kinds[name])
+                         + f"; {during_carry} while the person still held the bottle; during or just after a push "
+                         f"on the arm: {trig['push']}, a bump of the bottle: {trig['bump']}, a Vicon dropout: "
                          f"{trig['dropout']}, neither: {trig['neither']}). Suggested fix (not tested here): "
                          f"{FIXES[cls]}")
     lines += [
         "",
         "Details of each failure (time from the trial start, s):",
         "",
-        "| seed | class | at | detail | push (link, N, at s) | Vicon dropouts | during |",
-        "|---|---|---|---|---|---|---|",
+        "| seed | scenario | class | at | detail | push (link, N, at s) | bump (N, at s) | Vicon dropouts | during |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         if not r.success:
-            p = r.spec["push"]
+            p, b = r.spec["push"], r.spec["bump"]
             push = f"{p['link']}, {p['magnitude_n']:.0f}, {p['t_s']:.1f}" if p else "–"
+            bump = f"{b['magnitude_n']:.1f}, {b['t_s']:.1f}" if b else "–"
             drops = ", ".join(f"{a:.1f}–{b:.1f}" for a, b in r.spec["vicon_dropouts_s"]) or "–"
-            lines.append(f"| {r.seed} | {r.failure} | {r.outcome['failure_time_s']:.2f} | {r.outcome['detail']} | "
-                         f"{push} | {drops} | {trigger(r)} |")
+            lines.append(f"| {r.seed} | {kind(r)} | {r.failure} | {r.outcome['failure_time_s']:.2f} | "
+                         f"{r.outcome['detail']} | {push} | {bump} | {drops} | {trigger(r)} |")
     retried = [r for r in results if r.outcome.get("missed_closes")]
     lines += [
         "",
@@ -197,16 +292,17 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
         "",
         "| figure | median | 5th percentile | 95th percentile |",
         "|---|---|---|---|",
-        f"| time from put-down (release) to the close, s | {_pct(ttg, 50):.2f} | {_pct(ttg, 5):.2f} | "
-        f"{_pct(ttg, 95):.2f} |",
+        f"| time to grasp (to the close from the put-down's release, or from the hand-over's holding spot), s | "
+        f"{_pct(ttg, 50):.2f} | {_pct(ttg, 5):.2f} | {_pct(ttg, 95):.2f} |",
         f"| time from the start to the close, s | {_pct(close_t, 50):.2f} | {_pct(close_t, 5):.2f} | "
         f"{_pct(close_t, 95):.2f} |",
         f"| TCP position error at the close (to the true grasp pose), mm | {_pct(e_p, 50):.2f} | {_pct(e_p, 5):.2f} | "
         f"{_pct(e_p, 95):.2f} |",
         f"| TCP orientation error at the close, deg | {_pct(e_q, 50):.2f} | {_pct(e_q, 5):.2f} | {_pct(e_q, 95):.2f} |",
         "",
-        "A negative time from put-down means the gripper closed while the person was still setting the bottle "
-        "down (it was already at rest in their hand): a hand-over.",
+        "A negative time to grasp means the gripper closed before the last knot: while the person was still "
+        "setting the bottle down (it was already at rest in their hand), or still bringing a hand-over to its "
+        "spot.",
         "",
         "Push magnitudes (N, one push per trial on a random link for 0.1–0.5 s):",
         "",
@@ -218,8 +314,9 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
         "- Scene written in this repository (coupled_ds_ros/sim/mujoco/scene.py): the UR5e from `urdf/ur5e.urdf` "
         "(TCP = tool0 + 0.15 m, checked against Pinocchio's FK in test/test_mujoco_scene.py), capsule/cylinder "
         "collision shapes, UR velocity interface as an integrated-velocity servo with torque limits (the last "
-        "command persists), the 2F-85 as a parallel jaw (85 mm stroke, 0.1 m/s, 60 N per pad, friction 1.0), a "
-        "0.5 kg Ø 65 × 200 mm bottle (friction 0.5 on the table), a mocap hand welded to it until the put-down.",
+        "command persists), the 2F-85 as a parallel jaw (85 mm stroke, 0.1 m/s, 60 N per pad, friction 1.0), the "
+        "trial's bottle (coupled_ds_ros/sim/mujoco/objects.py; its friction also on the table), a mocap hand "
+        "welded to it until the release.",
         "- Control: the one loop object `grasp_controller` runs (GraspLoop: TargetMonitor → DsController → "
         "IkSupervisor, coupled_ds_ros/control/grasp_loop.py; driven by coupled_ds_ros/sim/mujoco/trial.py), in "
         "lock-step at "
@@ -236,6 +333,8 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
         "dropout).",
         "",
     ]
+    at = lines.index("## Failures by class")
+    lines[at:at] = scenario_section(results)
     text = "\n".join(lines)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
@@ -248,6 +347,36 @@ def _trial(job: tuple[int, str]) -> TrialResult:
     return run_trial(random_trial(seed), ds=default_ds(demonstration))
 
 
+def _run_all(seeds: list[int], demonstration: str, jobs: int):
+    """The trials of ``seeds`` in order, over ``jobs`` processes (a generator)."""
+    if jobs == 1:
+        yield from (_trial((seed, demonstration)) for seed in seeds)
+        return
+    import multiprocessing
+
+    with multiprocessing.get_context("spawn").Pool(jobs) as pool:
+        yield from pool.imap(_trial, [(seed, demonstration) for seed in seeds])
+
+
+def one_line(r: TrialResult) -> str:
+    """A trial in one line: seed, scenario, outcome, time to grasp, the bottle."""
+    b = r.spec["bottle"]
+    ttg = "–" if r.time_to_grasp_s is None else f"{r.time_to_grasp_s:.2f} s"
+    return (f"seed {r.seed:4d} {kind(r):<22} {'success' if r.success else r.failure:<18} grasp {ttg:>7}  "
+            f"bottle Ø{b['diameter_m'] * 1000:.0f}×{b['height_m'] * 1000:.0f} mm {b['mass_kg']:.2f} kg "
+            f"μ {b['friction']:.2f}  {r.outcome['detail']}")
+
+
+def _seed_list(text: str) -> list[int]:
+    try:
+        seeds = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"--seeds takes integers separated by commas, got {text!r}") from e
+    if not seeds:
+        raise argparse.ArgumentTypeError("--seeds needs at least one seed")
+    return seeds
+
+
 def _mujoco_version() -> str:
     import mujoco
 
@@ -256,55 +385,58 @@ def _mujoco_version() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--trials", type=int, default=100)
+    parser.add_argument("--trials", type=int, default=DEFAULT_TRIALS)
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--seed", type=int, help="run only this seed and print its outcome (no document)")
+    parser.add_argument("--seeds", type=_seed_list, help="run these seeds (A,B,C) and print one line each "
+                        "(no document)")
     parser.add_argument("--demonstration", choices=DEMONSTRATIONS, default="side")
-    parser.add_argument("--output", type=Path, default=ROOT / "docs" / "grasping.md")
+    parser.add_argument("--output", type=Path, default=DEFAULT_OUTPUT)
     parser.add_argument("--json", type=Path, help="also write every trial's result as JSON")
     parser.add_argument("-v", "--verbose", action="store_true", help="print a trace (with --seed)")
-    parser.add_argument("--jobs", type=int, default=1, help="worker processes the trials are spread over (each "
-                        "trial is seeded and lock-stepped: the results do not depend on it)")
+    parser.add_argument("--jobs", type=int, default=DEFAULT_JOBS, help="worker processes the trials are spread "
+                        "over (each trial is seeded and lock-stepped: the results do not depend on it)")
     args = parser.parse_args(argv)
-    ds = default_ds(args.demonstration)
+    if args.jobs < 1:
+        parser.error(f"--jobs must be ≥ 1, got {args.jobs}")
     if args.seed is not None:
+        ds = default_ds(args.demonstration)
         r = run_trial(random_trial(args.seed), ds=ds, trace_every_s=0.25 if args.verbose else None)
         for row in r.trace:
             print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}))
         print(json.dumps({"seed": r.seed, "outcome": r.outcome, "time_to_grasp_s": r.time_to_grasp_s,
-                          "close_error_m": r.close_error_m, "spec": r.spec, "vicon": r.vicon}, indent=2))
+                          "close_error_m": r.close_error_m, "release_s": r.release_s,
+                          "object_detected_s": r.object_detected_s, "spec": r.spec, "vicon": r.vicon}, indent=2))
         return 0 if r.success else 1
-    if args.jobs < 1:
-        parser.error(f"--jobs must be ≥ 1, got {args.jobs}")
+    if args.seeds is not None:
+        ok = True
+        for r in _run_all(args.seeds, args.demonstration, min(args.jobs, len(args.seeds))):
+            print(one_line(r), flush=True)
+            ok = ok and r.success
+        return 0 if ok else 1
     wall0 = time.perf_counter()
     results = []
-    seeds = range(args.first_seed, args.first_seed + args.trials)
-    if args.jobs == 1:
-        trials = (_trial((seed, args.demonstration)) for seed in seeds)
-    else:
-        import multiprocessing
-
-        pool = multiprocessing.get_context("spawn").Pool(args.jobs)
-        trials = pool.imap(_trial, [(seed, args.demonstration) for seed in seeds])
-    for r in trials:
+    seeds = list(range(args.first_seed, args.first_seed + args.trials))
+    for r in _run_all(seeds, args.demonstration, args.jobs):
         results.append(r)
-        print(f"seed {r.seed:4d}: {'success' if r.success else r.failure:<18} {r.outcome['detail']}", flush=True)
-    if args.jobs > 1:
-        pool.close()
-        pool.join()
+        print(one_line(r), flush=True)
     wall = time.perf_counter() - wall0
-    cmd = "make grasp-bench" if (args.trials, args.first_seed, args.demonstration) == (100, 0, "side") else (
+    default_run = (args.trials, args.first_seed, args.demonstration, args.jobs, args.output) == (
+        DEFAULT_TRIALS, 0, "side", DEFAULT_JOBS, DEFAULT_OUTPUT)
+    cmd = "make grasp-bench" if default_run else (
         f"python benchmarks/grasp_bench.py --trials {args.trials} --first-seed {args.first_seed} "
-        f"--demonstration {args.demonstration} --output {args.output}")
+        f"--demonstration {args.demonstration} --jobs {args.jobs} --output {args.output}")
     write_report(results, args.output, cmd, wall, args.demonstration, args.jobs)
     if args.json:
         args.json.write_text(json.dumps([{"seed": r.seed, "outcome": r.outcome, "time_to_grasp_s": r.time_to_grasp_s,
                                           "close_error_m": r.close_error_m, "close_error_rad": r.close_error_rad,
+                                          "release_s": r.release_s, "object_detected_s": r.object_detected_s,
                                           "spec": r.spec, "vicon": r.vicon, "sim_time_s": r.sim_time_s,
                                           "wall_time_s": r.wall_time_s} for r in results], indent=1))
     k = sum(r.success for r in results)
     lo, hi = wilson(k, len(results))
-    print(f"{k}/{len(results)} trials succeeded (95 % Wilson {100 * lo:.1f}–{100 * hi:.1f} %); wrote {args.output}")
+    print(f"{k}/{len(results)} trials succeeded (95 % Wilson {100 * lo:.1f}–{100 * hi:.1f} %) in {wall:.0f} s wall "
+          f"over {args.jobs} process(es); wrote {args.output}")
     return 0
 
 
