@@ -31,7 +31,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from coupled_ds_ros.sim.mujoco import objects  # noqa: E402
 from coupled_ds_ros.sim.mujoco.outcome import Failure  # noqa: E402
 from coupled_ds_ros.sim.mujoco.trial import (  # noqa: E402
     DEMONSTRATIONS,
@@ -157,23 +156,10 @@ def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
 
-def node_defaults(node: str, name: str) -> float:
-    """The declared default of parameter ``name`` of ``ds_node`` or ``target_node``."""
-    from coupled_ds_ros.ros import ds_node, target_params
-
-    specs = ds_node.PARAMS if node == "ds_node" else target_params.PARAMS
-    return float(next(s.default for s in specs if s.name == name))
-
-
-def ik_default(name: str) -> float:
-    """The declared default of ik_node's parameter ``name``."""
-    from coupled_ds_ros.ros import ik_params
-
-    return float(next(s.default for s in ik_params.PARAM_SPECS if s.name == name))
-
-
 def scenario_section(results: list[TrialResult]) -> list[str]:
     """The report's "By scenario" section (markdown lines): what the scenarios are, then :func:`scenario_table`."""
+    from coupled_ds_ros.sim.mujoco import objects
+
     return [
         "## By scenario",
         "",
@@ -193,6 +179,21 @@ def scenario_section(results: list[TrialResult]) -> list[str]:
         *scenario_table(results),
         "",
     ]
+
+
+def node_defaults(node: str, name: str) -> float:
+    """The declared default of parameter ``name`` of ``ds_node`` or ``target_node``."""
+    from coupled_ds_ros.ros import ds_node, target_params
+
+    specs = ds_node.PARAMS if node == "ds_node" else target_params.PARAMS
+    return float(next(s.default for s in specs if s.name == name))
+
+
+def ik_default(name: str) -> float:
+    """The declared default of ik_node's parameter ``name``."""
+    from coupled_ds_ros.ros import ik_params
+
+    return float(next(s.default for s in ik_params.PARAM_SPECS if s.name == name))
 
 
 def write_report(results: list[TrialResult], path: Path, command: str, wall_s: float, demonstration: str,
