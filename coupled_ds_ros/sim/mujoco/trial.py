@@ -152,10 +152,10 @@ class TrialSpec:
     def duration_s(self) -> float:
         """Upper bound of the trial length (s): arrival at the last knot (= the put-down's release) + budget
         (+ the hand-over's reaction time: the person lets go after the close) + lift + the criterion's hold
-        + 2 s."""
+        + 4 s (the close and its settling, and room for a watch of up to 2 s after the hold)."""
         reaction = self.handover_reaction_s if self.carry.hold_until_grasp else 0.0
         return (self.carry.arrive_s + self.budget_after_release_s + reaction + self.lift_m / self.lift_speed_m_s
-                + Criterion().hold_s + 2.0)
+                + Criterion().hold_s + 4.0)
 
     def describe(self) -> dict[str, Any]:
         """Plain values for reports (``release_s`` None: a hand-over, released at run time)."""
