@@ -6,7 +6,7 @@
 - :mod:`.robotiq_registers`: the 2F-85 registers (POS, SPE, FOR, GTO → OBJ) on the Menagerie 2F-85's actuator.
 - :mod:`.world`: :class:`~.world.PhysicsWorld`, the UR5e behind a velocity/position interface, the
   2F-85, the bottle, the person's hand, pushes, the Vicon view of the bottle.
-- :mod:`.carry`: the hand's path (pick up, carry, put down, let go).
+- :mod:`.carry`: the hand's path (pick up, carry, put down or hold out, let go).
 - :mod:`.outcome`: the success criterion and the failure classes.
 - :mod:`.trial`: randomised trials and the lock-step runner (no DDS, simulated clock).
 - :mod:`.render`: an offscreen frame strip / GIF of a trial.
