@@ -58,9 +58,10 @@ def test_a_wrong_object_model_drives_a_finger_into_the_bottle_and_the_outcome_sa
 
 
 def test_a_heavy_slippery_bottle_slips_out_at_for_0_and_the_shipped_grip_force_holds_it() -> None:
-    # 1 kg, Ø 50 mm, friction 0.3: FOR 0 (20 N per pad, 12 N of friction for 9.8 N of weight and the lift's
-    # acceleration) lets it slide out; ik_node's default FOR holds it. The criterion can fail.
-    bottle = BottleSpec(diameter_m=0.05, height_m=0.15, mass_kg=1.0, friction=0.3)
+    # 1 kg, Ø 50 mm, friction 0.2: FOR 0 (20 N per pad: 8 N of friction for 9.8 N of weight) lets it slide out;
+    # ik_node's default FOR (62 N per pad: 25 N) holds it. The criterion can fail. (At friction 0.3, the low end of
+    # the randomised bottles, FOR 0 gives 12 N and holds 1 kg.)
+    bottle = BottleSpec(diameter_m=0.05, height_m=0.15, mass_kg=1.0, friction=0.2)
     carry = static_carry(np.array([0.7, 0.0, bottle.rest_z_m]))
     shipped = GripperRegisters.from_defaults()
     weak = dataclasses.replace(shipped, force=0)
