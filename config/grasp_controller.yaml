@@ -186,6 +186,8 @@
     ik.post_grasp_lift_m: 0.1
     # speed of the post-grasp lift [m/s]
     ik.lift_speed_m_s: 0.05
+    # after the gripper reports the object, hold still this long before the lift: a person handing the object over lets go when they feel the grasp (0.3-0.8 s), and the lift would pull it out of their hand [s]
+    ik.post_grasp_lift_delay_s: 1.0
     # a gripper that gives no feedback (topic backend) is given this long to close before the lift (the 2F-85 closes its 85 mm in 0.6 s at 150 mm/s, 4 s at 20 mm/s) [s]
     ik.gripper_settle_s: 1.0
     # keep the TCP inside the box, the reach sphere and above the table

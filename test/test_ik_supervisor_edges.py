@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from test_ik_supervisor import FRAME, Q_FOLDED, Arm, Gripper, converge_target
+from test_ik_supervisor import DT, FRAME, Q_FOLDED, Arm, Gripper, converge_target
 from test_ik_timing import PERIOD, TICK_GAP_PERIODS, Rig
 
 from coupled_ds_ros.control.ik_supervisor import IkConfig, IkSupervisor
@@ -290,13 +290,26 @@ def test_a_grasp_without_a_lift_is_grasped_at_once_with_the_grippers_message_alo
     assert arm.sup.phase is Phase.GRASPED
 
 
-def test_a_grasp_on_a_detected_object_starts_the_lift_at_once_and_says_so(kin):
-    arm = _closed(kin, post_grasp_lift_m=0.05, gripper_settle_s=1.0)
+def test_a_grasp_on_a_detected_object_starts_the_lift_at_once_and_says_so_without_a_lift_delay(kin):
+    arm = _closed(kin, post_grasp_lift_m=0.05, gripper_settle_s=1.0, post_grasp_lift_delay_s=0.0)
     assert arm.sup.phase is Phase.LIFTING  # the fingers are known closed: no settle time
     z0 = arm.tcp()[0][2]
     assert arm.cycle()[2:] == (State.GRASPED, "closed; lifting")
     arm.cycle(100)
     assert arm.tcp()[0][2] - z0 > 0.001  # rising well before gripper_settle_s
+
+
+def test_a_detected_grasp_holds_still_for_the_lift_delay_then_lifts(kin):
+    # A person handing the object over lets go when they feel the grasp: the arm waits, then lifts.
+    arm = _closed(kin, post_grasp_lift_m=0.05, gripper_settle_s=3.0, post_grasp_lift_delay_s=0.4)
+    t_closed, z0 = arm.t, arm.tcp()[0][2]
+    assert arm.sup.phase is Phase.SETTLING
+    assert arm.cycle()[2:] == (State.GRASPED, "holding still before the lift (post_grasp_lift_delay_s)")
+    arm.run_until(lambda h: arm.sup.phase is Phase.LIFTING, max_s=1.0)
+    assert arm.t - t_closed == pytest.approx(0.4, abs=2 * DT)  # the delay, not gripper_settle_s
+    assert abs(arm.tcp()[0][2] - z0) < 1e-4  # still while it waited
+    arm.cycle(100)
+    assert arm.tcp()[0][2] - z0 > 0.001
 
 
 def test_a_grasp_after_a_missed_one_restarts_the_count_of_attempts(kin):

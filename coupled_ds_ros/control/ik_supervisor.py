@@ -114,6 +114,7 @@ class IkConfig(FromValues):
     backoff_speed_m_s: float = 0.05
     post_grasp_lift_m: float = 0.0
     lift_speed_m_s: float = 0.05
+    post_grasp_lift_delay_s: float = 1.0
     gripper_settle_s: float = 1.0
     startup_graph_wait_s: float = 1.0
 
@@ -203,6 +204,7 @@ class IkSupervisor:
         self._backoff_dir: np.ndarray | None = None
         self._now_s = 0.0
         self._settle_until_s = 0.0
+        self._settle_blind = False  # the settle is for a gripper without feedback (not the lift delay)
         self._hold_since_s: float | None = None
         self._probe_ok = 0
         self._q_cmd: np.ndarray | None = None  # position interface: integrated command (model order)
@@ -621,8 +623,10 @@ class IkSupervisor:
             return State.GRASPING, "closing the gripper", self._ramp_down()
         if phase is Phase.SETTLING:
             if now_s < self._settle_until_s:
-                reason = "waiting for the fingers to close (no feedback from the gripper)"
-                return State.GRASPING, reason, self._ramp_down()
+                if self._settle_blind:
+                    reason = "waiting for the fingers to close (no feedback from the gripper)"
+                    return State.GRASPING, reason, self._ramp_down()
+                return State.GRASPED, "holding still before the lift (post_grasp_lift_delay_s)", self._ramp_down()
             self._phase = phase = Phase.LIFTING
         if phase is Phase.OPENING:
             return State.TRACKING, self._phase_reason, self._ramp_down()
@@ -689,10 +693,14 @@ class IkSupervisor:
             self.grasp_attempts = 0
             lift = self.config.post_grasp_lift_m > 0.0
             blind = result.object_detected is None  # the backend cannot tell when the fingers have closed
-            self._phase = (Phase.SETTLING if blind else Phase.LIFTING) if lift else Phase.GRASPED
+            # Hold still before the lift: a blind backend's fingers may still be closing; a person handing the
+            # object over feels the grasp and lets go first (the lift would pull it out of their hand).
+            wait_s = self.config.gripper_settle_s if blind else self.config.post_grasp_lift_delay_s
+            self._phase = (Phase.SETTLING if wait_s > 0.0 else Phase.LIFTING) if lift else Phase.GRASPED
             self._phase_reason = result.message + ("; lifting" if lift else "")
             self._phase_start_p = None
-            self._settle_until_s = self._now_s + self.config.gripper_settle_s
+            self._settle_until_s = self._now_s + wait_s
+            self._settle_blind = blind
         elif phase is Phase.OPENING:
             self._phase = Phase.BACKING_OFF
             self._phase_start_p = None

@@ -24,7 +24,7 @@ class Phase(enum.Enum):
     (``IkSupervisor.phase``; None there = following it)."""
 
     GRASPING = "grasping"  # close in flight
-    SETTLING = "settling"  # closed without feedback (topic backend): give the fingers time before lifting
+    SETTLING = "settling"  # closed: hold still before lifting (fingers without feedback still closing; a hand-over)
     GRASPED = "grasped"  # holding still with the object
     LIFTING = "lifting"  # closed on the object: lifting along base +z
     OPENING = "opening"  # missed grasp: open in flight

@@ -91,6 +91,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
       "axis before GRASPED (0: stay): the object comes off the table, so a grasp that does not hold shows (the "
       "physics benchmark's success is this lift) and the object is never dragged over the table", "m", 0.0, 0.5),
     P("lift_speed_m_s", 0.05, "speed of the post-grasp lift", "m/s", 0.001, 0.5),
+    P("post_grasp_lift_delay_s", 1.0, "after the gripper reports the object, hold still this long before the lift: "
+      "a person handing the object over lets go when they feel the grasp (0.3-0.8 s), and the lift would pull it "
+      "out of their hand", "s", 0.0, 10.0),
     P("gripper_settle_s", 1.0, "a gripper that gives no feedback (topic backend) is given this long to close "
       "before the lift (the 2F-85 closes its 85 mm in 0.6 s at 150 mm/s, 4 s at 20 mm/s)", "s", 0.0, 10.0),
     P("workspace_enabled", True, "keep the TCP inside the box, the reach sphere and above the table"),

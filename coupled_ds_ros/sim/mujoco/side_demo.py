@@ -26,7 +26,7 @@ RATE_HZ = 100.0
 START_M = np.array([0.40, -0.12, 0.35])
 GRASP_M = np.array([0.70, 0.0, 0.10])
 #: tool z down (ur5e_sim's start orientation) and the side grasp (+90° about y: tool z = +x, tool x down).
-Q_START = np.array([0.0, -np.sqrt(0.5), np.sqrt(0.5), 0.0])
+Q_START = np.array([0.0, 0.0, 1.0, 0.0])
 Q_GRASP = np.array([np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0])
 
 

@@ -71,7 +71,7 @@ from coupled_ds_ros.sim.mujoco.world import PUSH_LINKS, PhysicsWorld, Push
 
 #: Home of the physics trials: the simulators' home (core.kinematics.UR5E_HOME_RAD), behind the region where
 #: the bottle is carried (as the demonstration starts behind its grasp).
-Q0_RAD = UR5E_HOME_RAD
+Q0_RAD = (*UR5E_HOME_RAD[:5], UR5E_HOME_RAD[5] + math.pi / 2)
 #: target_node's default grasp offset T_OG: TCP on the bottle axis, approach along +x_O, fingers along y_O.
 GRASP_OFFSET = RigidTransform(np.zeros(3), np.array([math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0]))
 CONTROL_DT_S = 0.002  # the nodes' 500 Hz
@@ -454,8 +454,8 @@ class PhysicsGripper:
 
 
 #: IkSupervisor phase → the outcome monitor's phase (coupled_ds_ros.sim.mujoco.outcome).
-_OUTCOME_PHASE = {None: "approach", Phase.GRASPING: "closing", Phase.LIFTING: "lifting", Phase.GRASPED: "holding",
-                  Phase.OPENING: "retry", Phase.BACKING_OFF: "retry"}
+_OUTCOME_PHASE = {None: "approach", Phase.GRASPING: "closing", Phase.SETTLING: "grasped", Phase.LIFTING: "lifting",
+                  Phase.GRASPED: "holding", Phase.OPENING: "retry", Phase.BACKING_OFF: "retry"}
 
 
 def outcome_phase(supervisor: IkSupervisor) -> str:
