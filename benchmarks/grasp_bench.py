@@ -218,7 +218,7 @@ def success_sentence(c: Criterion) -> str:
 
 
 def write_report(results: list[TrialResult], path: Path, command: str, wall_s: float, demonstration: str,
-                 jobs: int = 1) -> str:
+                 jobs: int = 1, profile: dict[str, float] | None = None, profile_seed: int = 0) -> str:
     n = len(results)
     ok = [r for r in results if r.success]
     k = len(ok)
@@ -354,27 +354,101 @@ def write_report(results: list[TrialResult], path: Path, command: str, wall_s: f
     ]
     at = lines.index("## Failures by class")
     lines[at:at] = scenario_section(results)
+    agree = [r.log_verdict_agrees for r in results if r.log_verdict_agrees is not None]
+    if agree:
+        at = lines.index("## Failures by class")
+        lines[at:at] = [f"Each verdict was re-derived from the trial's own log alone (bottle and TCP poses, pad "
+                        f"forces, contacts; `outcome.judge_log`, a second implementation of the criterion): "
+                        f"**{sum(agree)}/{len(agree)} agree**. `--log-dir DIR` writes the logs.", ""]
+    if profile is not None:
+        lines += profile_section(profile, profile_seed)
     text = "\n".join(lines)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
     return text
 
 
-def _trial(job: tuple[int, str]) -> TrialResult:
-    """One trial (seed, demonstration), in this process or a worker's (the DS is fitted once per process)."""
-    seed, demonstration = job
-    return run_trial(random_trial(seed), ds=default_ds(demonstration))
+def write_log(r: TrialResult, log_dir: Path) -> Path:
+    """``log_dir/trial_<seed>.json``: the spec, the outcome and the monitor's log (the truth the verdict is judged
+    from: bottle and TCP poses, pad forces, contacts, every 10 ms and at each threshold crossing), enough to
+    re-judge the trial with ``coupled_ds_ros.sim.mujoco.outcome.judge_log``."""
+    log_dir.mkdir(parents=True, exist_ok=True)
+    path = log_dir / f"trial_{r.seed}.json"
+    path.write_text(json.dumps({"seed": r.seed, "spec": r.spec, "outcome": r.outcome, "log": r.log}, default=float))
+    return path
 
 
-def _run_all(seeds: list[int], demonstration: str, jobs: int):
+def _trial(job: tuple[int, str, Path | None]) -> TrialResult:
+    """One trial (seed, demonstration, log folder), in this process or a worker's (the DS is fitted once per
+    process); its log is written there (if given) and not sent back."""
+    seed, demonstration, log_dir = job
+    r = run_trial(random_trial(seed), ds=default_ds(demonstration))
+    if log_dir is not None:
+        write_log(r, log_dir)
+    r.log = []
+    return r
+
+
+def _run_all(seeds: list[int], demonstration: str, jobs: int, log_dir: Path | None = None):
     """The trials of ``seeds`` in order, over ``jobs`` processes (a generator)."""
+    jobs_args = [(seed, demonstration, log_dir) for seed in seeds]
     if jobs == 1:
-        yield from (_trial((seed, demonstration)) for seed in seeds)
+        yield from (_trial(j) for j in jobs_args)
         return
     import multiprocessing
 
     with multiprocessing.get_context("spawn").Pool(jobs) as pool:
-        yield from pool.imap(_trial, [(seed, demonstration) for seed in seeds])
+        yield from pool.imap(_trial, jobs_args)
+
+
+#: What a trial's CPU time is split into (see :func:`profile_trial`): label → the functions whose cumulative time
+#: it is, as (file name ending, function name).
+PROFILE_PARTS = {
+    "the control objects (GraspLoop: target, DS, IK, gripper decisions)": (
+        ("control/grasp_loop.py", "tick"), ("control/grasp_loop.py", "on_vicon"),
+        ("control/grasp_loop.py", "on_joint_state")),
+    "MuJoCo (mj_step)": (("~", "<built-in method mujoco._functions.mj_step>"),),
+    "the 2F-85 registers (per physics step)": (("sim/mujoco/robotiq_registers.py", "step"),),
+    "the success criterion (OutcomeMonitor.update)": (("sim/mujoco/outcome.py", "update"),),
+    "the Vicon model (ray casts per frame)": (("sim/mujoco/vicon.py", "measure"),),
+    "the person's hand (carry path)": (("sim/mujoco/carry.py", "hand_pose"),),
+}
+
+
+def profile_trial(seed: int, demonstration: str) -> dict[str, float]:
+    """Run trial ``seed`` once under cProfile; seconds of CPU per :data:`PROFILE_PARTS` entry, plus
+    ``"total"`` (the run, without the DS fit) and ``"sim_s"`` (simulated seconds). The parts can nest (the
+    registers run inside the world's step, not inside mj_step), so they need not add up to the total."""
+    import cProfile
+    import pstats
+
+    ds = default_ds(demonstration)
+    spec = random_trial(seed)
+    profiler = cProfile.Profile()
+    t0 = time.process_time()
+    profiler.enable()
+    r = run_trial(spec, ds=ds)
+    profiler.disable()
+    total = time.process_time() - t0
+    stats = pstats.Stats(profiler).stats  # (file, line, name) → (cc, nc, tottime, cumtime, callers)
+    out = {"total": total, "sim_s": r.sim_time_s}
+    for label, wanted in PROFILE_PARTS.items():
+        out[label] = sum(v[3] for (file, _line, name), v in stats.items()
+                         if any(file.endswith(f) and name == n for f, n in wanted))
+    return out
+
+
+def profile_section(profile: dict[str, float], seed: int) -> list[str]:
+    """The generated 'where the time goes' lines of a :func:`profile_trial` result."""
+    total = profile["total"]
+    lines = ["## Where a trial's time goes", "",
+             f"Trial seed {seed}, run once more in the main process under cProfile (which slows it): "
+             f"{profile['sim_s']:.1f} s simulated in {total:.1f} s of CPU "
+             f"({profile['sim_s'] / max(total, 1e-9):.1f}× real time on one core with the profiler).", "",
+             "| part | CPU s | share |", "|---|---|---|"]
+    for label in PROFILE_PARTS:
+        lines.append(f"| {label} | {profile[label]:.2f} | {100 * profile[label] / max(total, 1e-9):.0f} % |")
+    return [*lines, ""]
 
 
 def one_line(r: TrialResult) -> str:
@@ -413,6 +487,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", type=Path, default=DEFAULT_OUTPUT)
     parser.add_argument("--json", type=Path, help="also write every trial's result as JSON")
     parser.add_argument("-v", "--verbose", action="store_true", help="print a trace (with --seed)")
+    parser.add_argument("--log-dir", type=Path, help="write each trial's log (spec, outcome, the monitor's log) "
+                        "as trial_<seed>.json there")
     parser.add_argument("--jobs", type=int, default=DEFAULT_JOBS, help="worker processes the trials are spread "
                         "over (each trial is seeded and lock-stepped: the results do not depend on it)")
     args = parser.parse_args(argv)
@@ -421,6 +497,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.seed is not None:
         ds = default_ds(args.demonstration)
         r = run_trial(random_trial(args.seed), ds=ds, trace_every_s=0.25 if args.verbose else None)
+        if args.log_dir is not None:
+            print(f"wrote {write_log(r, args.log_dir)}")
         for row in r.trace:
             print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}))
         print(json.dumps({"seed": r.seed, "outcome": r.outcome, "time_to_grasp_s": r.time_to_grasp_s,
@@ -429,23 +507,25 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if r.success else 1
     if args.seeds is not None:
         ok = True
-        for r in _run_all(args.seeds, args.demonstration, min(args.jobs, len(args.seeds))):
+        for r in _run_all(args.seeds, args.demonstration, min(args.jobs, len(args.seeds)), args.log_dir):
             print(one_line(r), flush=True)
             ok = ok and r.success
         return 0 if ok else 1
     wall0 = time.perf_counter()
     results = []
     seeds = list(range(args.first_seed, args.first_seed + args.trials))
-    for r in _run_all(seeds, args.demonstration, args.jobs):
+    for r in _run_all(seeds, args.demonstration, args.jobs, args.log_dir):
         results.append(r)
         print(one_line(r), flush=True)
     wall = time.perf_counter() - wall0
+    profile = profile_trial(args.first_seed, args.demonstration)
     default_run = (args.trials, args.first_seed, args.demonstration, args.jobs, args.output) == (
         DEFAULT_TRIALS, 0, "side", DEFAULT_JOBS, DEFAULT_OUTPUT)
     cmd = "make grasp-bench" if default_run else (
         f"python benchmarks/grasp_bench.py --trials {args.trials} --first-seed {args.first_seed} "
         f"--demonstration {args.demonstration} --jobs {args.jobs} --output {args.output}")
-    write_report(results, args.output, cmd, wall, args.demonstration, args.jobs)
+    write_report(results, args.output, cmd, wall, args.demonstration, args.jobs, profile=profile,
+                 profile_seed=args.first_seed)
     if args.json:
         args.json.write_text(json.dumps([{"seed": r.seed, "outcome": r.outcome, "time_to_grasp_s": r.time_to_grasp_s,
                                           "close_error_m": r.close_error_m, "close_error_rad": r.close_error_rad,

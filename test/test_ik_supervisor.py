@@ -1341,7 +1341,8 @@ def test_link_clearance_makes_two_passes_over_the_points_moving_down_only(kin, q
     from coupled_ds_ros.control.link_clearance import LinkClearance
 
     # every point within 1 m is low, and brakes at 0.05 rad/s²: most of those moving down are limited
-    lc = LinkClearance(kin, table_z_m=0.0, clearance_m=0.0, margin_m=1.0, joint_accel_limit_rad_s2=0.1)
+    lc = LinkClearance(kin, table_z_m=0.0, clearance_m=0.0, margin_m=1.0, joint_accel_limit_rad_s2=0.1,
+                       self_points=())  # the table points alone (test_self_clearance.py has the self pairs)
     q, qdot = np.array(q), np.array(qdot)
     limited = lc.limit(q, qdot)
     assert lc.limited_points >= at_least

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from coupled_ds_ros.sim.mujoco.carry import CarryPath, static_carry
 from coupled_ds_ros.sim.mujoco.objects import BottleSpec
 from coupled_ds_ros.sim.mujoco.outcome import Failure
 from coupled_ds_ros.sim.mujoco.scene import SceneConfig
-from coupled_ds_ros.sim.mujoco.trial import GripperRegisters, LockstepRun, TrialSpec, run_trial
+from coupled_ds_ros.sim.mujoco.trial import Q0_RAD, GripperRegisters, LockstepRun, TrialSpec, run_trial
 from coupled_ds_ros.sim.mujoco.world import Push
 
 # A person brings the bottle from the right, slowly, and puts it down at (0.7, 0, 0.1) after 4 s.
@@ -73,3 +74,22 @@ def test_a_heavy_slippery_bottle_slips_out_at_for_0_and_the_shipped_grip_force_h
     assert results["for_0"].outcome["close_time_s"] is not None  # it did close on the bottle
     assert results["shipped"].success, results["shipped"].outcome
     assert results["shipped"].outcome["max_slip_m"] < 0.003
+
+
+def test_a_hand_held_between_the_bottle_and_the_robot_is_pressed_on_and_the_trial_fails_touched_person() -> None:
+    # A hand-over with the bottle turned by 180°: the person's hand and forearm are on the robot's side of it,
+    # in the path of the approach. The robot does not see them; it presses on them, and the criterion says so.
+    carry = CarryPath(times_s=(0.0, 2.5), positions_m=((0.72, -0.12, 0.25), (0.7, 0.0, 0.2)),
+                      rpy_rad=((0.05, 0.0, math.pi), (0.0, 0.0, math.pi)), hold_until_grasp=True, floor_z_m=0.12)
+    r = run_trial(TrialSpec(seed=5, carry=carry, push=None, handover_reaction_s=0.5, budget_after_release_s=8.0))
+    assert r.failure == Failure.TOUCHED_PERSON, r.outcome
+    assert r.outcome["max_person_contact_n"] > 10.0
+
+
+def test_an_arm_folded_into_itself_fails_self_collision_naming_the_links() -> None:
+    folded = (*Q0_RAD[:2], 3.05, *Q0_RAD[3:])  # the elbow folded: the wrist lies in the upper arm
+    r = run_trial(TrialSpec(seed=6, carry=static_carry(np.array([0.7, 0.0, 0.1])), push=None, q0_rad=folded,
+                            budget_after_release_s=1.0))
+    assert r.failure == Failure.SELF_COLLISION, r.outcome
+    assert "upper_arm_link" in r.outcome["detail"] and "wrist_2_link" in r.outcome["detail"]
+    assert r.outcome["failure_time_s"] < 0.01  # at the first tick

@@ -95,17 +95,21 @@ class CarryPath:
         p[2] = max(p[2], self.floor_z_m)
         return p
 
-    def hand_pose(self, t_s: float, release_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def hand_pose(self, t_s: float, release_s: float | None = None,
+                  still_from_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Hand pose at ``t_s`` (s): ``(p (3,) m, q (4,) wxyz)``.
 
         Along the splines until :attr:`arrive_s`, then held (drifting) at :meth:`held_m` until the release,
         then withdrawing from the pose it had at the release (0.25 m up and away over ``withdraw_s``).
         ``release_s`` (s): when the hand lets go; None = :attr:`release_s` (for a hand-over: not yet, it keeps
-        holding).
+        holding). ``still_from_s`` (s): from then on the held hand stops drifting (a person who feels the robot's
+        grasp holds still until they let go).
         """
         t_rel = self.release_s if release_s is None else max(release_s, self.times_s[0])
         t0, t1 = self.times_s[0], self.arrive_s
         th = min(t_s, t_rel)  # the hand moves as carried/held until the release
+        if still_from_s is not None:
+            th = min(th, max(still_from_s, t1))  # …and holds still once it felt the grasp
         tc = min(max(th, t0), t1)
         p = np.asarray(self._pos(tc), dtype=float) if th <= t1 else self.held_m(th)
         r = np.asarray(self._rpy(tc), dtype=float)

@@ -79,3 +79,23 @@ def random_bottle(rng: np.random.Generator) -> BottleSpec:
     mu = float(rng.uniform(*FRICTION_RANGE))
     com = HALF_FULL_COM_FRACTION if rng.uniform() < HALF_FULL_PROBABILITY else 0.5
     return BottleSpec(diameter_m=d, height_m=h, mass_kg=m, friction=mu, com_height_fraction=com)
+
+
+#: Where the Menagerie 2F-85's pad centre is along tool0's z (m) for a gap between the pads (m), measured
+#: (docs/physics_models.md, "The TCP"): the pads swing on their four-bar linkage as they close.
+PAD_CENTRE_BY_GAP_M: tuple[tuple[float, float], ...] = ((0.0, 0.1546), (0.054, 0.1507), (0.065, 0.1482),
+                                                        (0.085, 0.1416))
+#: How far beyond the pad centre (toward the fingertips, m) the bottle's axis is put: a contact behind the pad
+#: centre makes the adaptive 2F-85 turn its fingertips in and pull the bottle into the palm (docs/physics_models.md);
+#: 8 mm covers the close gate's 5 mm tolerance and the Vicon object model's origin error (up to 3 mm per axis).
+GRASP_DEPTH_MARGIN_M = 0.008
+
+
+def side_grasp_offset_xyz_m(bottle: BottleSpec, tcp_z_m: float) -> tuple[float, float, float]:
+    """target_node's ``grasp_offset_xyz`` for the default side grasp (approach along +x_O) of ``bottle`` with
+    the TCP ``tcp_z_m`` along tool0's z: the bottle's axis where the pads' centre is once they have closed on
+    its diameter, plus :data:`GRASP_DEPTH_MARGIN_M` toward the fingertips, as a user sets the grasp for the
+    object's size. Position of the grasp frame G in O, m (G on the x_O axis, before or beyond the axis)."""
+    gaps, depths = zip(*PAD_CENTRE_BY_GAP_M, strict=True)
+    axis_z_m = float(np.interp(bottle.diameter_m, gaps, depths)) + GRASP_DEPTH_MARGIN_M
+    return (tcp_z_m - axis_z_m, 0.0, 0.0)  # G sits (axis − TCP) before O along the approach +x_O

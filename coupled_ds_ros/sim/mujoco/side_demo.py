@@ -24,8 +24,11 @@ from coupled_ds_ros.core.demonstration import Demonstration, validate
 DURATION_S = 3.0
 RATE_HZ = 100.0
 START_M = np.array([0.40, -0.12, 0.35])
+#: How far behind the grasp (along −z_G, m) the Bézier's last control point lies: the length of the straight approach.
+APPROACH_CONTROL_M = 0.12
 GRASP_M = np.array([0.70, 0.0, 0.10])
-#: tool z down (ur5e_sim's start orientation) and the side grasp (+90° about y: tool z = +x, tool x down).
+#: tool z down with tool x back toward the robot (−x; the physics trials' home, trial.Q0_RAD) and the side grasp
+#: (+90° about y: tool z = +x, tool x down): a 90° pitch about base y.
 Q_START = np.array([0.0, 0.0, 1.0, 0.0])
 Q_GRASP = np.array([np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0])
 
@@ -37,7 +40,7 @@ def side_grasp_demonstration(duration_s: float = DURATION_S, rate_hz: float = RA
     s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
     approach = quat.rotate(Q_GRASP, np.array([0.0, 0.0, 1.0]))
     c1 = START_M + np.array([0.05, 0.05, 0.0])
-    c2 = GRASP_M - 0.2 * approach
+    c2 = GRASP_M - APPROACH_CONTROL_M * approach
     b = s[:, None]
     x = ((1 - b) ** 3 * START_M + 3 * (1 - b) ** 2 * b * c1 + 3 * (1 - b) * b**2 * c2 + b**3 * GRASP_M)
     u = np.clip(s / 0.7, 0.0, 1.0)

@@ -62,15 +62,19 @@ from coupled_ds_ros.core.frames import RigidTransform
 from coupled_ds_ros.core.kinematics import UR5E_HOME_RAD, UR_JOINT_NAMES, ArmKinematics, DlsConfig
 from coupled_ds_ros.sim.fake_urcap import OBJ_AT_POSITION, OBJ_MOVING, OBJ_STOPPED_CLOSING, OBJ_STOPPED_OPENING
 from coupled_ds_ros.sim.mujoco.carry import CarryPath, random_carry
-from coupled_ds_ros.sim.mujoco.objects import BottleSpec, random_bottle
-from coupled_ds_ros.sim.mujoco.outcome import Criterion, OutcomeMonitor
+from coupled_ds_ros.sim.mujoco.objects import BottleSpec, random_bottle, side_grasp_offset_xyz_m
+from coupled_ds_ros.sim.mujoco.outcome import Criterion, OutcomeMonitor, judge_log
 from coupled_ds_ros.sim.mujoco.robotiq_registers import Request
 from coupled_ds_ros.sim.mujoco.scene import SceneConfig
 from coupled_ds_ros.sim.mujoco.vicon import VICON_FRAME_ID, ViconModel
 from coupled_ds_ros.sim.mujoco.world import PUSH_LINKS, PhysicsWorld, Push
 
-#: Home of the physics trials: the simulators' home (core.kinematics.UR5E_HOME_RAD), behind the region where
-#: the bottle is carried (as the demonstration starts behind its grasp).
+#: Home of the physics trials: the simulators' home (core.kinematics.UR5E_HOME_RAD, behind the region where the
+#: bottle is carried, tool pointing down) with wrist 3 turned by π/2, so that tool x points back at the robot: the
+#: side demonstration starts in that orientation (side_demo.Q_START), and the turn to the side grasp (tool z
+#: forward, x down) is a 90° pitch. From the simulators' own home, tool x along −y, it is a 120° turn whose
+#: pitch and roll together drove wrist 2 toward its singularity and the other joints then folded the wrist into
+#: the shoulder and the upper arm (4 self-collisions in the first 40 trials; none from this home).
 Q0_RAD = (*UR5E_HOME_RAD[:5], UR5E_HOME_RAD[5] + math.pi / 2)
 #: target_node's default grasp offset T_OG: TCP on the bottle axis, approach along +x_O, fingers along y_O.
 GRASP_OFFSET = RigidTransform(np.zeros(3), np.array([math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0]))
@@ -348,15 +352,18 @@ class NodeConfigs:
     extrapolation: Extrapolation = field(default_factory=Extrapolation)
 
 
-def node_configs(lift_m: float | None = None, lift_speed_m_s: float | None = None) -> NodeConfigs:
+def node_configs(lift_m: float | None = None, lift_speed_m_s: float | None = None,
+                 target_overrides: dict[str, Any] | None = None) -> NodeConfigs:
     """What ``target_node``, ``ds_node`` and ``ik_node`` run with by default (their declared parameter
     defaults, the values ``config/*.yaml`` holds). ``lift_m`` / ``lift_speed_m_s``: the trial's lift (m, m/s),
     set as ik_node's ``post_grasp_lift_m`` / ``lift_speed_m_s`` only where they differ from those defaults
-    (the randomised trials lift what ik_node lifts by default: no override). Imports the parameter modules
-    (rclpy, no DDS traffic)."""
+    (the randomised trials lift what ik_node lifts by default: no override). ``target_overrides``: target_node
+    parameters a user sets for the object (the grasp offset for its size, :func:`target_overrides_for`).
+    Imports the parameter modules (rclpy, no DDS traffic)."""
     from coupled_ds_ros.ros import ds_node, ik_params, target_params
 
     tv = target_params.default_values()
+    tv.update(target_overrides or {})
     dv = {s.name: s.default for s in ds_node.PARAMS}
     iv = {s.name: s.default for s in ik_params.PARAM_SPECS}
     asked = {"post_grasp_lift_m": lift_m, "lift_speed_m_s": lift_speed_m_s}
@@ -388,6 +395,15 @@ class GripperRegisters:
         v = {s.name: s.default for s in gripper_backends.GRIPPER_PARAM_SPECS}
         return cls(v["gripper_socket_closed_position"], v["gripper_socket_open_position"], v["gripper_speed"],
                    v["gripper_force"], float(v["gripper_motion_timeout_s"]))
+
+
+def target_overrides_for(spec: TrialSpec) -> dict[str, Any]:
+    """The target_node parameters a user sets for the trial's bottle: ``grasp_offset_xyz`` for its diameter
+    (:func:`~.objects.side_grasp_offset_xyz_m`: the axis where the pads close on it, 8 mm toward the fingertips)."""
+    from coupled_ds_ros.ros import ik_params
+
+    tcp_z_m = float(next(s.default for s in ik_params.PARAM_SPECS if s.name == "tcp_offset_xyz")[2])
+    return {"grasp_offset_xyz": list(side_grasp_offset_xyz_m(spec.bottle, tcp_z_m))}
 
 
 class PhysicsGripper:
@@ -487,6 +503,10 @@ class TrialResult:
     final_state: str = ""
     final_reason: str = ""
     trace: list[dict[str, Any]] = field(default_factory=list)
+    #: the outcome monitor's log (OutcomeMonitor.log: the truth a verdict is judged from, every 10 ms and at
+    #: every threshold crossing) and whether judge_log, reading only it, reaches the same verdict
+    log: list[dict[str, Any]] = field(default_factory=list)
+    log_verdict_agrees: bool | None = None
     #: when the person let go (s from the start; None: never, a hand-over not taken), and when the gripper
     #: first reported an object while the person still held the bottle (a hand-over's cue; None: never)
     release_s: float | None = None
@@ -501,12 +521,12 @@ class TrialResult:
         return self.outcome["failure"]
 
 
-def true_grasp_pose(world: PhysicsWorld) -> tuple[np.ndarray, np.ndarray]:
-    """Grasp pose on the real bottle (its true frame O composed with the grasp offset), base frame; the bottle
+def true_grasp_pose(world: PhysicsWorld, grasp_offset: RigidTransform = GRASP_OFFSET) -> tuple[np.ndarray, np.ndarray]:
+    """Grasp pose on the real bottle (its true frame O composed with ``grasp_offset``), base frame; the bottle
     being symmetric about its z axis (target_node's default ``object_symmetry_axis``), the member of the grasp
     family about that axis nearest the TCP's orientation now (every member grasps the bottle as well)."""
     p, q = world.bottle_pose()
-    return nearest_grasp(p, q, GRASP_OFFSET, _BOTTLE_AXIS, world.tcp_pose()[1])
+    return nearest_grasp(p, q, grasp_offset, _BOTTLE_AXIS, world.tcp_pose()[1])
 
 
 _BOTTLE_AXIS = symmetry_axis(TrackerConfig().symmetry_axis_obj)  # target_node's default, the bottle's z
@@ -516,8 +536,9 @@ class PersonHand:
     """The person's hand in a trial: moves along ``carry`` and lets go of the bottle.
 
     A put-down lets go at :attr:`CarryPath.release_s`. A hand-over's person holds on until the gripper
-    reports ``object_detected`` (the fingers stopped on the bottle) while they still hold it, and lets go
-    ``reaction_s`` (s) after the first tick that reports it; the hand then withdraws from where it was.
+    reports ``object_detected`` (the fingers stopped on the bottle) while they still hold it; from then they
+    hold still (no more drift) and let go ``reaction_s`` (s) after the first tick that reports it; the hand
+    then withdraws from where it was.
     After the withdrawal the hand is left where it is.
     """
 
@@ -539,7 +560,7 @@ class PersonHand:
             self.object_detected_s = t
             self.release_s = t + self.reaction_s
         if t < self.release_s + carry.withdraw_s + 0.01:
-            world.set_hand_pose(*carry.hand_pose(t, self.release_s))
+            world.set_hand_pose(*carry.hand_pose(t, self.release_s, self.object_detected_s))
             if world.hand_holding and t >= self.release_s:
                 world.release_bottle()
                 self.released_at_s = t
@@ -560,7 +581,7 @@ class LockstepRun:
                  trace_every_s: float | None = None, on_frame: Callable[[PhysicsWorld, float], None] | None = None,
                  configs: NodeConfigs | None = None) -> None:
         self.spec = spec
-        cfg = configs or node_configs(spec.lift_m, spec.lift_speed_m_s)
+        cfg = configs or node_configs(spec.lift_m, spec.lift_speed_m_s, target_overrides_for(spec))
         self.configs = cfg
         p0, q0 = spec.carry.hand_pose(0.0)
         self.world = PhysicsWorld(scene or SceneConfig(bottle=spec.bottle), np.array(spec.q0_rad), (p0, q0),
@@ -609,7 +630,7 @@ class LockstepRun:
         if self.trace_every_s is not None and w.time_s >= self._next_trace_s:
             self._next_trace_s += self.trace_every_s
             p_E, q_E = w.tcp_pose()
-            p_G, q_G = true_grasp_pose(w)
+            p_G, q_G = true_grasp_pose(w, self.configs.tracker.T_OG)
             p_b, _ = w.bottle_pose()
             self.trace.append({
                 "t": w.time_s, "phase": phase, "ds": self._ds_state.value, "ik": self.ik.state.value,
@@ -627,7 +648,7 @@ class LockstepRun:
 
     def _on_close(self) -> None:
         p_E, q_E = self.world.tcp_pose()
-        p_G, q_G = true_grasp_pose(self.world)
+        p_G, q_G = true_grasp_pose(self.world, self.configs.tracker.T_OG)
         self.close_error = (float(np.linalg.norm(p_E - p_G)), float(quat.distance(q_E, q_G)))
 
     # ------------------------------------------------------------------ the controller side
@@ -642,6 +663,11 @@ class LockstepRun:
         self._ds_state = out.ds.state
         w.command_velocity(out.command)
         self._physics(outcome_phase(self.ik))
+
+    def _log_agrees(self) -> bool:
+        """The monitor's verdict and :func:`~.outcome.judge_log`'s, from the log alone, are the same."""
+        success, failure = judge_log(self.monitor.log, self.monitor.criterion)
+        return success == self.monitor.succeeded and failure == self.monitor.failure
 
     def run(self) -> TrialResult:
         wall0 = time.perf_counter()
@@ -670,6 +696,8 @@ class LockstepRun:
             final_state=self.ik.state.value,
             final_reason=self.ik.reason,
             trace=self.trace,
+            log=self.monitor.log,
+            log_verdict_agrees=self._log_agrees(),
             release_s=self.hand.released_at_s,
             object_detected_s=self.hand.object_detected_s,
         )
