@@ -98,6 +98,8 @@
     link_clearance_m: 0.005
     # the band above link_clearance_m in which a link's downward speed is limited to what it can brake from at half joint_accel_limit_rad_s2 before the clearance (sqrt(a |dz/dq| (h - clearance))), so the command never steps; it must hold the braking distance of the fastest descent, v^2 / (a |dz/dq|) (15 cm: a joint at 1.5 rad/s moving a housing 0.6 m/rad) [m]
     link_clearance_margin_m: 0.15
+    # also keep the wrist housings and the gripper 5 mm off the upper arm and the shoulder, by the same braking law (with link_clearance_enabled); off: it stalls the default demonstration's grasp 0.4 m from the base (docs/method.md)
+    self_clearance_enabled: false
     # how to close the gripper
     gripper_backend: topic
     # socket backend: address of the UR controller running the Robotiq URCap

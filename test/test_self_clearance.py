@@ -85,3 +85,18 @@ def test_motion_that_opens_the_fold_is_untouched(kin) -> None:
     away = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])  # opening the elbow
     np.testing.assert_array_equal(lc.limit(q, away), away)
     assert lc.limited_points == 0
+
+
+def test_ik_node_keeps_the_arm_off_itself_only_with_self_clearance_enabled(kin) -> None:
+    from coupled_ds_ros.control.ik_supervisor import _link_clearance
+    from coupled_ds_ros.control.workspace import Workspace
+    from coupled_ds_ros.core.kinematics import DlsConfig
+    from coupled_ds_ros.ros import ik_params
+
+    defaults = {s.name: s.default for s in ik_params.PARAM_SPECS}
+    assert defaults["self_clearance_enabled"] is False
+    assert ik_params.workspace_from({**defaults, "self_clearance_enabled": True}).self_clearance_enabled
+    off = _link_clearance(kin, Workspace(), DlsConfig())
+    on = _link_clearance(kin, Workspace(self_clearance_enabled=True), DlsConfig())
+    assert off.self_distances_m(Q_WRIST_IN_UPPER_ARM) == []
+    assert min(d for d, *_ in on.self_distances_m(Q_WRIST_IN_UPPER_ARM)) < 0.0

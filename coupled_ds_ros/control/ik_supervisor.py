@@ -77,7 +77,7 @@ from coupled_ds_ros.control.follow_monitor import FollowMonitor
 from coupled_ds_ros.control.gripper import AsyncGripper, GripperBackend
 from coupled_ds_ros.control.inputs import check_frame, check_pose, check_stamp, check_twist, is_fresh
 from coupled_ds_ros.control.joint_states import JointStateFault, JointStateMerger, JointStateRejection
-from coupled_ds_ros.control.link_clearance import LinkClearance
+from coupled_ds_ros.control.link_clearance import UR5E_SELF_POINTS, LinkClearance
 from coupled_ds_ros.control.state import Phase, State
 from coupled_ds_ros.control.workspace import Workspace
 from coupled_ds_ros.core import quaternion as quat
@@ -766,6 +766,7 @@ def _link_clearance(kinematics: ArmKinematics, workspace: Workspace, dls: DlsCon
     or the model has none of the links)."""
     if not (workspace.enabled and workspace.link_clearance_enabled):
         return None
+    self_points = UR5E_SELF_POINTS if workspace.self_clearance_enabled else ()
     clearance = LinkClearance(kinematics, workspace.table_z_m, workspace.link_clearance_m, workspace.link_margin_m,
-                              joint_accel_limit_rad_s2=dls.joint_accel_limit_rad_s2)
+                              joint_accel_limit_rad_s2=dls.joint_accel_limit_rad_s2, self_points=self_points)
     return clearance if clearance.points else None

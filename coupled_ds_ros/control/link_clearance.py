@@ -25,12 +25,15 @@ Two passes over the points (a correction for one can move another down a little)
 follow the commanded twist exactly: that is the point (the follow monitor judges what is left).
 
 **Off itself.** The same braking law keeps the wrist housings and the gripper body (:data:`UR5E_SELF_POINTS`)
-``self_clearance_m`` away from the upper arm and the shoulder (:data:`UR5E_SELF_SEGMENTS`, capsules): for each
+``self_clearance_m`` (5 mm) away from the upper arm and the shoulder (:data:`UR5E_SELF_SEGMENTS`, capsules): for each
 pair the surface distance ``d = |p − c| − r_p − r_s`` (``c`` the segment's point nearest ``p``), and ``a = ∂d/∂q``,
 the two points' relative velocity along ``(p − c)/|p − c|`` per joint rate. In the physics trials the turn of the
 gripper from pointing down to the side grasp, with the bottle carried close to the robot, drove wrist 2 toward its
 singularity and the other joints folded the wrist into the upper arm (8 of 300 trials failed ``self_collision``);
-with the pairs the arm stops short of itself.
+with the pairs (3 cm) the arm stopped short of itself: four of those eight then grasped, three timed out, one
+touched the bottle. They are off by default in ik_node (``self_clearance_enabled``): the default
+demonstration's grasp 0.4 m from the base brings wrist 1 to 2 mm of the upper-arm tube as modelled here, and the
+pairs stall it 5 cm short. LinkClearance itself takes them by default (``self_points``).
 
 The points are the UR5e's: another arm's ``robot_description`` with the same link names gets them at the
 same offsets in its link frames (on its links, but not at a longer arm's elbow): give that arm its own
@@ -119,7 +122,7 @@ class LinkClearance:
     def __init__(self, kinematics: ArmKinematics, table_z_m: float = 0.0, clearance_m: float = 0.005,
                  margin_m: float = 0.15, points: tuple[LinkPoint, ...] = UR5E_LINK_POINTS,
                  joint_accel_limit_rad_s2: float = 10.0, self_points: tuple[LinkPoint, ...] = UR5E_SELF_POINTS,
-                 self_segments: tuple[LinkSegment, ...] = UR5E_SELF_SEGMENTS, self_clearance_m: float = 0.03) -> None:
+                 self_segments: tuple[LinkSegment, ...] = UR5E_SELF_SEGMENTS, self_clearance_m: float = 0.005) -> None:
         if not margin_m > 0.0:
             raise ValueError(f"link clearance margin_m must be > 0 m, got {margin_m}")
         if not joint_accel_limit_rad_s2 > 0.0:

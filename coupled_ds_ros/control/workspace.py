@@ -47,6 +47,10 @@ class Workspace:
     link_clearance_enabled: bool = True
     link_clearance_m: float = 0.005
     link_margin_m: float = 0.15
+    #: also keep the wrists and the gripper off the upper arm and the shoulder (the same braking law); off by
+    #: default (docs/method.md: it stalls the default demonstration's grasp near the base). ik_node's
+    #: ``self_clearance_enabled``.
+    self_clearance_enabled: bool = False
 
     def __post_init__(self) -> None:
         empty = [f"{axis}: min {lo} m ≥ max {hi} m" for axis, lo, hi in (

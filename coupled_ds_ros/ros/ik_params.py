@@ -117,6 +117,9 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
       "(sqrt(a |dz/dq| (h - clearance))), so the command never steps; it must hold the braking distance of "
       "the fastest descent, v^2 / (a |dz/dq|) (15 cm: a joint at 1.5 rad/s moving a housing 0.6 m/rad)",
       "m", 0.001, 0.5),
+    P("self_clearance_enabled", False, "also keep the wrist housings and the gripper 5 mm off the upper arm and the "
+      "shoulder, by the same braking law (with link_clearance_enabled); off: it stalls the default "
+      "demonstration's grasp 0.4 m from the base (docs/method.md)"),
     *GRIPPER_PARAM_SPECS,
     *SOURCE_PARAM_SPECS,
 )
@@ -145,7 +148,7 @@ def workspace_from(values: dict[str, Any]) -> Workspace:
         table_z_m=lo[2], z_max_m=hi[2], reach_m=values["workspace_reach_m"], margin_m=values["workspace_margin_m"],
         base_radius_m=values["workspace_base_radius_m"],
         link_clearance_enabled=values["link_clearance_enabled"], link_clearance_m=values["link_clearance_m"],
-        link_margin_m=values["link_clearance_margin_m"],
+        link_margin_m=values["link_clearance_margin_m"], self_clearance_enabled=values["self_clearance_enabled"],
     )
 
 

@@ -230,13 +230,14 @@ class GraspSim:
         if physics:
             if gripper != "topic":
                 raise ValueError("--physics drives the simulated 2F-85 through the gripper topic (--gripper topic)")
-            from coupled_ds_ros.sim.mujoco.trial import default_ds, node_configs
+            from coupled_ds_ros.sim.mujoco.trial import default_ds, node_configs, target_overrides_for
             from coupled_ds_ros.sim.ur5e_mujoco import Ur5eMujoco
 
             physics_scenario = "static" if scenario == "static" else "carried"  # ur5e_mujoco's two
             self.sim: Any = Ur5eMujoco(parameter_overrides=_params({"seed": seed, "scenario": physics_scenario}), **kw)
             spec = self.sim.spec
-            self.scenario = Scenario({}, duration_s=spec.duration_s)
+            # the grasp offset a user sets for the trial's bottle (its diameter), as the lock-step trials set it
+            self.scenario = Scenario({}, duration_s=spec.duration_s, target=target_overrides_for(spec))
             ik_params.update(node_configs(spec.lift_m, spec.lift_speed_m_s).ik_overrides)  # none: the defaults
             ds = ds or default_ds("side")
         else:
@@ -292,7 +293,10 @@ class GraspSim:
         self.executor: Executor = make_executor(executor, context)
         for node in self.nodes:
             self.executor.add_node(node)
-        cfg = tracker_config_from(default_values())  # the true calibration, whatever the scenario gives the node
+        # the true calibration, whatever the scenario gives the node; the grasp the user chose for the object is part
+        # of the truth (physics: the offset for the bottle's size)
+        truth = {**default_values(), **{k: v for k, v in self.scenario.target.items() if k.startswith("grasp_offset")}}
+        cfg = tracker_config_from(truth)
         self._T_bW, self._T_OG = cfg.T_bW, cfg.T_OG
         self._axis_O = symmetry_axis(cfg.symmetry_axis_obj)
         self.rows: list[list[Any]] = []
