@@ -211,7 +211,7 @@ HANDOVER = CarryPath(times_s=(0.0, 2.0), positions_m=((0.75, -0.1, 0.3), (0.7, 0
                      drift_m_s=(0.0, 0.003, 0.0), floor_z_m=0.12)
 
 
-def test_a_handover_person_lets_go_a_reaction_time_after_the_gripper_first_detects_the_bottle() -> None:
+def test_a_handover_person_holds_still_once_the_gripper_has_the_bottle_and_lets_go_a_reaction_time_later() -> None:
     hand, w = PersonHand(HANDOVER, reaction_s=0.4), _FakeWorld()
     for k in range(3000):  # 6 s of 2 ms ticks; the fingers stop on the bottle at 4.0 s
         w.time_s = k * 0.002
@@ -220,9 +220,10 @@ def test_a_handover_person_lets_go_a_reaction_time_after_the_gripper_first_detec
     assert hand.object_detected_s == pytest.approx(4.0)
     assert hand.released_at_s == pytest.approx(4.4, abs=0.0021)
     assert not w.hand_holding
-    # Held still in x, drifting 3 mm/s in y until the release, then withdrawn from there.
-    at_release = HANDOVER.hand_pose(hand.release_s)[0]
-    np.testing.assert_allclose(at_release, [0.7, 0.003 * 2.4, 0.2], atol=1e-9)
+    # Held still in x, drifting 3 mm/s in y until the gripper has it (4.0 s: 2 s after arriving), then still until
+    # the release, then withdrawn from there.
+    at_release = HANDOVER.hand_pose(hand.release_s, still_from_s=hand.object_detected_s)[0]
+    np.testing.assert_allclose(at_release, [0.7, 0.003 * 2.0, 0.2], atol=1e-9)
     np.testing.assert_allclose(w.hand[-1], at_release + np.array(WITHDRAW_M), atol=1e-9)
 
 
