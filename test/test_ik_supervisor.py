@@ -985,9 +985,12 @@ def test_rearm_refuses_while_the_gripper_is_busy_and_says_where_it_came_from(kin
     assert arm.cycle()[2:] == (State.GRASPING, "closing the gripper")  # the close still in flight
     assert arm.sup.rearm() == (False, "gripper command still in progress; try again")
     release.set()
+    import time
+
     for _ in range(10_000):  # the worker's result is polled by the next cycle after it is done
         if arm.cycle()[2] is State.GRASPED:
             break
+        time.sleep(0.001)  # let the worker thread run (a loaded machine starved it of the GIL in a busy loop)
     assert arm.sup.state is State.GRASPED
     ok, message = arm.sup.rearm()
     assert ok and message == "re-armed from GRASPED: gripper opening, tracking resumes"
