@@ -52,7 +52,8 @@ FIXES = {
         "the robot touched the bottle before the close although the DS holds a stand-off (ds_node standoff_m) "
         "behind a moving target and target_node extrapolates the target through Vicon dropouts of up to "
         "extrapolate_s: a push deflected the arm by centimetres, or the bottle moved faster or turned sooner than "
-        "the arm followed; a stand-off that grows with the tracking error, or a slower approach while it is large."),
+        "the arm followed; a stand-off that grows with the tracking error, a rest hold (target_node rest_*) that "
+        "lets go of a bumped bottle sooner, or a slower approach while the error is large."),
     Failure.KNOCKED_OVER: "the approach tipped the free bottle: approach along z_G only in the last centimetres.",
     Failure.CLOSED_ON_NOTHING: "the bottle was not between the pads at the close: tighter close tolerance, or "
                                "re-check the target pose just before closing.",
@@ -63,9 +64,9 @@ FIXES = {
                        "when the DS's turn of the gripper asks for wrist 2 at that bound, the other five joints "
                        "take the motion over and can fold the arm (shoulder pan and lift turning by radians) "
                        "instead of reaching out. Else look at the target-speed gate against the Vicon noise.",
-    Failure.SELF_COLLISION: "the arm pressed on itself or on the table (the detail names the two geoms): extend the "
-                            "IK's link clearance (link_clearance_m) to the named links, or add a self-distance "
-                            "constraint to the DLS.",
+    Failure.SELF_COLLISION: "the arm pressed on itself or on the table (the detail names the two geoms): "
+                            "ik_node's self_clearance_enabled (off by default) stops a fold short of the arm; "
+                            "docs/method.md says what it stalls and what is missing (a way around the fold).",
     Failure.TOUCHED_PERSON: "the robot pressed on the person's hand or forearm: hold the approach's last centimetres "
                             "and the close until the hand has withdrawn from the gripper by a clearance.",
     Failure.UNSAFE: "a joint torque or speed limit was exceeded (a real UR would protective-stop): a push, or a "
